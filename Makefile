@@ -1,0 +1,34 @@
+# Two commands do everything on a fresh clone (each does its own set-up, idempotently):
+#   make quick   - the main job: the campaign's quick profile (runs/quick/)
+#   make test    - the whole test suite (lint + unit + graph tests)
+SHELL := /bin/bash
+ENV := source scripts/env.sh
+PROFILE ?= quick
+RUN ?= runs/$(PROFILE)
+
+.PHONY: setup quick campaign test lint shell bench clean
+
+setup:
+	@bash scripts/setup.sh
+
+quick: setup
+	@$(ENV) && campaign --profile quick --output $(RUN)
+
+campaign: setup
+	@$(ENV) && campaign --profile $(PROFILE) --output $(RUN)
+
+test: setup
+	@$(ENV) && bash scripts/test.sh
+
+lint: setup
+	@$(ENV) && ruff check .
+
+# An interactive shell where `ros2 run`-style executables and the Python cores work.
+shell: setup
+	@bash --rcfile <(echo 'source ~/.bashrc 2>/dev/null; source scripts/env.sh; PS1="(latent-policy) $$PS1"')
+
+bench: setup
+	@$(ENV) && for b in bench/bench_*.py; do echo "== $$b"; python $$b || exit 1; done
+
+clean:
+	rm -rf ros2_ws/build ros2_ws/install ros2_ws/log

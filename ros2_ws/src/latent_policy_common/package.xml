@@ -1,0 +1,18 @@
+<?xml version="1.0"?>
+<?xml-model href="http://download.ros.org/schema/package_format3.xsd" schematypens="http://www.w3.org/2001/XMLSchema"?>
+<package format="3">
+  <name>latent_policy_common</name>
+  <version>0.1.0</version>
+  <description>Shared data contracts (trajectory shape, dt, joint order, task patch, priors) and small
+    ROS-free helpers (seeding, atomic files) used by every package of the latent-policy graph.</description>
+  <maintainer email="dev@latent-policy.invalid">latent-policy developers</maintainer>
+  <license>MIT</license>
+
+  <exec_depend>python3-numpy</exec_depend>
+
+  <test_depend>python3-pytest</test_depend>
+
+  <export>
+    <build_type>ament_python</build_type>
+  </export>
+</package>

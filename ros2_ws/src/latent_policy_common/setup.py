@@ -1,0 +1,20 @@
+from setuptools import find_packages, setup
+
+package_name = 'latent_policy_common'
+
+setup(
+    name=package_name,
+    version='0.1.0',
+    packages=find_packages(exclude=['test']),
+    data_files=[
+        ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
+        ('share/' + package_name, ['package.xml']),
+    ],
+    install_requires=['setuptools'],
+    zip_safe=True,
+    maintainer='latent-policy developers',
+    maintainer_email='dev@latent-policy.invalid',
+    description='Shared data contracts and helpers of the latent-policy graph.',
+    license='MIT',
+    entry_points={'console_scripts': []},
+)

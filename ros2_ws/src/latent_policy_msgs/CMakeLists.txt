@@ -1,0 +1,28 @@
+cmake_minimum_required(VERSION 3.8)
+project(latent_policy_msgs)
+
+find_package(ament_cmake REQUIRED)
+find_package(rosidl_default_generators REQUIRED)
+find_package(builtin_interfaces REQUIRED)
+find_package(std_msgs REQUIRED)
+find_package(sensor_msgs REQUIRED)
+find_package(geometry_msgs REQUIRED)
+
+rosidl_generate_interfaces(${PROJECT_NAME}
+  "msg/Float32Tensor.msg"
+  "msg/ModelInfo.msg"
+  "msg/Episode.msg"
+  "msg/EvaluationSamples.msg"
+  "msg/ModelMetrics.msg"
+  "srv/ResetScene.srv"
+  "srv/ResetScenes.srv"
+  "srv/ExecuteTrajectories.srv"
+  "srv/GenerateTrajectories.srv"
+  "srv/SelectModel.srv"
+  "action/TrainPolicy.action"
+  "action/EvaluateModel.action"
+  DEPENDENCIES builtin_interfaces std_msgs sensor_msgs geometry_msgs
+)
+
+ament_export_dependencies(rosidl_default_runtime)
+ament_package()

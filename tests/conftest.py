@@ -1,0 +1,71 @@
+"""Shared pytest fixtures: real node processes from the installed executables, and an rclpy
+client in the test process, each test on its own ROS_DOMAIN_ID.
+
+Nodes are started exactly as ``ros2 run <pkg> <exe>`` would start them:
+``ros2_ws/install/<pkg>/lib/<pkg>/<exe> --ros-args ...``.  They are stopped by PID (SIGINT, then
+SIGKILL) and FastDDS shared-memory leftovers are cleaned after a hard kill.
+"""
+from __future__ import annotations
+
+import itertools
+import os
+from pathlib import Path
+import sys
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / 'tests'))
+
+from lp_testing import NodeProcess, RosClient, domain_id_for_test  # noqa: E402
+
+# Never let any process of the suite send traffic beyond loopback.
+os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+
+_counter = itertools.count()
+
+
+@pytest.fixture
+def ros_domain_id() -> int:
+    """A ROS_DOMAIN_ID no other test of this run uses."""
+    return domain_id_for_test(next(_counter))
+
+
+@pytest.fixture
+def node_env(ros_domain_id, tmp_path):
+    """Environment for child node processes (inherits scripts/env.sh's settings)."""
+    env = dict(os.environ)
+    env['ROS_DOMAIN_ID'] = str(ros_domain_id)
+    env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+    env['PYTHONUNBUFFERED'] = '1'
+    # The ros-wheels bootstrapper's guard must not leak into children (notes: ros2-from-wheels).
+    env.pop('_ROS_WHEELS_BOOTSTRAP_COMPLETE', None)
+    return env
+
+
+@pytest.fixture
+def launch(node_env, tmp_path):
+    """Factory: ``launch(pkg, exe, params={...}, args=[...])`` -> running NodeProcess."""
+    procs: list[NodeProcess] = []
+
+    def _launch(package: str, executable: str, params: dict | None = None,
+                args: list[str] | None = None, name: str | None = None,
+                env: dict | None = None, command: list[str] | None = None) -> NodeProcess:
+        proc = NodeProcess(package, executable, params=params, args=args, command=command,
+                           env={**node_env, **(env or {})},
+                           log_path=tmp_path / f'{name or executable}-{len(procs)}.log')
+        procs.append(proc)
+        proc.start()
+        return proc
+
+    yield _launch
+    for p in reversed(procs):
+        p.stop()
+
+
+@pytest.fixture
+def ros_client(ros_domain_id):
+    """An rclpy context + node in the test process on the test's domain."""
+    client = RosClient(ros_domain_id)
+    yield client
+    client.close()

@@ -1,0 +1,156 @@
+"""Pure message <-> numpy conversions shared by the nodes (round-trip tested).
+
+This module and ``node_runtime`` are the only ROS-facing parts of latent_policy_common; they
+import message classes (this one: no rclpy) and are used by node modules only, never by cores.
+Batched arrays travel as flat float32[] with their shape (DESIGN.md "Graph");
+``array.array('f', a.tobytes())`` is ~300x faster than assigning a numpy array to a field
+(shared/notes/ros2-from-wheels.md).
+"""
+from __future__ import annotations
+
+import array
+from typing import Sequence
+
+import numpy as np
+
+from latent_policy_common import contracts
+
+
+def to_float32_list(a: np.ndarray) -> array.array:
+    """Fast conversion for a ``float32[]`` field."""
+    return array.array('f', np.ascontiguousarray(a, dtype=np.float32).tobytes())
+
+
+def to_float64_list(a: np.ndarray) -> array.array:
+    """Fast conversion for a ``float64[]`` field."""
+    return array.array('d', np.ascontiguousarray(a, dtype=np.float64).tobytes())
+
+
+def from_float_field(field, dtype=np.float32) -> np.ndarray:
+    """A ``float32[]`` / ``float64[]`` field (array.array or list) as a numpy array (copy-free
+    where the field is an array.array)."""
+    if isinstance(field, array.array):
+        return np.frombuffer(field, dtype=dtype)
+    return np.asarray(field, dtype=dtype)
+
+
+def tensor_to_msg(a: np.ndarray, msg=None):
+    """numpy array -> latent_policy_msgs/Float32Tensor."""
+    from latent_policy_msgs.msg import Float32Tensor
+    msg = msg if msg is not None else Float32Tensor()
+    a = np.asarray(a)
+    msg.shape = [int(s) for s in a.shape]
+    msg.data = to_float32_list(a)
+    return msg
+
+
+def msg_to_tensor(msg) -> np.ndarray:
+    """latent_policy_msgs/Float32Tensor -> numpy float32 array of its shape."""
+    data = from_float_field(msg.data, np.float32)
+    shape = tuple(int(s) for s in msg.shape)
+    if int(np.prod(shape)) != data.size:
+        raise ValueError(f'Float32Tensor shape {shape} does not match {data.size} values')
+    return data.reshape(shape)
+
+
+def trajectories_from_flat(data, n: int, num_joints: int, num_steps: int) -> np.ndarray:
+    """A flat ``float32[]`` batch with its declared shape -> validated (N, 7, 79) float32."""
+    if (num_joints, num_steps) != contracts.TRAJECTORY_SHAPE:
+        raise ValueError(f'trajectory shape must be {contracts.TRAJECTORY_SHAPE}, got '
+                         f'({num_joints}, {num_steps})')
+    flat = from_float_field(data, np.float32)
+    if n == 0 or flat.size == 0:
+        raise ValueError('empty trajectory batch')
+    if flat.size != n * contracts.TRAJECTORY_DIM:
+        raise ValueError(f'{flat.size} values do not make {n} trajectories of '
+                         f'{contracts.TRAJECTORY_DIM}')
+    return contracts.check_trajectories(flat.reshape(n, *contracts.TRAJECTORY_SHAPE))
+
+
+def image_to_msg(img: np.ndarray, stamp=None, frame_id: str = 'camera', msg=None):
+    """(H, W, 3) uint8 RGB -> sensor_msgs/Image (rgb8)."""
+    from sensor_msgs.msg import Image
+    msg = msg if msg is not None else Image()
+    img = np.ascontiguousarray(img, dtype=np.uint8)
+    if img.ndim != 3 or img.shape[2] != 3:
+        raise ValueError(f'image must be (H, W, 3) uint8, got {img.shape}')
+    msg.height, msg.width = int(img.shape[0]), int(img.shape[1])
+    msg.encoding = 'rgb8'
+    msg.is_bigendian = 0
+    msg.step = msg.width * 3
+    msg.data = img.tobytes()
+    if stamp is not None:
+        msg.header.stamp = stamp
+    msg.header.frame_id = frame_id
+    return msg
+
+
+def msg_to_image(msg) -> np.ndarray:
+    """sensor_msgs/Image (rgb8) -> (H, W, 3) uint8."""
+    if msg.encoding != 'rgb8':
+        raise ValueError(f'expected rgb8 image, got {msg.encoding!r}')
+    buf = np.frombuffer(bytes(msg.data), dtype=np.uint8)
+    return buf.reshape(msg.height, msg.width, 3)
+
+
+def images_from_flat(data, n: int, height: int, width: int) -> np.ndarray:
+    buf = np.frombuffer(bytes(data), dtype=np.uint8)
+    if buf.size != n * height * width * 3:
+        raise ValueError(f'{buf.size} bytes do not make {n} images of {height}x{width}x3')
+    return buf.reshape(n, height, width, 3)
+
+
+def pose2d_to_array(p) -> np.ndarray:
+    return np.array([p.x, p.y, p.theta], dtype=np.float64)
+
+
+def array_to_pose2d(z: Sequence[float], msg=None):
+    from geometry_msgs.msg import Pose2D
+    msg = msg if msg is not None else Pose2D()
+    msg.x, msg.y, msg.theta = (float(v) for v in z)
+    return msg
+
+
+def joint_state_msg(positions: np.ndarray, velocities: np.ndarray | None = None, stamp=None):
+    """Right-arm sensor_msgs/JointState in chain order (contracts.JOINT_NAMES)."""
+    from sensor_msgs.msg import JointState
+    msg = JointState()
+    msg.name = list(contracts.JOINT_NAMES)
+    msg.position = [float(v) for v in positions]
+    if velocities is not None:
+        msg.velocity = [float(v) for v in velocities]
+    if stamp is not None:
+        msg.header.stamp = stamp
+    return msg
+
+
+def trajectory_to_joint_trajectory(traj: np.ndarray, stamp=None):
+    """(7, 79) velocities -> trajectory_msgs/JointTrajectory (velocities only, 0.1 s steps)."""
+    from builtin_interfaces.msg import Duration
+    from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+    traj = np.asarray(traj, dtype=np.float64)
+    if traj.shape != contracts.TRAJECTORY_SHAPE:
+        raise ValueError(f'trajectory must be {contracts.TRAJECTORY_SHAPE}, got {traj.shape}')
+    msg = JointTrajectory()
+    msg.joint_names = list(contracts.JOINT_NAMES)
+    if stamp is not None:
+        msg.header.stamp = stamp
+    for t in range(contracts.NUM_STEPS):
+        ns = round((t + 1) * contracts.DT * 1e9)
+        pt = JointTrajectoryPoint()
+        pt.velocities = traj[:, t].tolist()
+        pt.time_from_start = Duration(sec=int(ns // 1_000_000_000),
+                                      nanosec=int(ns % 1_000_000_000))
+        msg.points.append(pt)
+    return msg
+
+
+def joint_trajectory_to_array(msg) -> np.ndarray:
+    """trajectory_msgs/JointTrajectory (velocities) -> (7, 79) float32."""
+    if list(msg.joint_names) != list(contracts.JOINT_NAMES):
+        raise ValueError(f'joint names must be {contracts.JOINT_NAMES}')
+    out = np.array([p.velocities for p in msg.points], dtype=np.float32).T
+    if out.shape != contracts.TRAJECTORY_SHAPE:
+        raise ValueError(f'expected {contracts.NUM_STEPS} points of {contracts.NUM_JOINTS} '
+                         f'velocities, got {out.shape}')
+    return out

@@ -1,0 +1,86 @@
+"""rclpy plumbing shared by the node modules (never imported by cores).
+
+- ``run_node(factory)``: the Jazzy shutdown idiom (demos@jazzy talker.py) with a
+  multi-threaded executor, so a node can call other nodes' services from its own callbacks;
+- ``ServiceCaller``: a blocking service call with a timeout that gives a clear error instead of a
+  hang when a peer stops answering;
+- ``declare(node, name, default, description, read_only)``: parameter with a descriptor.
+"""
+from __future__ import annotations
+
+import threading
+import time
+from typing import Any, Callable
+
+from rcl_interfaces.msg import ParameterDescriptor
+import rclpy
+from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
+from rclpy.node import Node
+
+
+class PeerUnavailableError(RuntimeError):
+    """A service another node should provide is not there or did not answer in time."""
+
+
+def declare(node: Node, name: str, default: Any, description: str, read_only: bool = False):
+    node.declare_parameter(name, default, ParameterDescriptor(description=description,
+                                                              read_only=read_only))
+    return node.get_parameter(name).value
+
+
+def run_node(factory: Callable[[], Node], args=None, num_threads: int = 4) -> None:
+    rclpy.init(args=args)
+    node = None
+    try:
+        node = factory()
+        executor = MultiThreadedExecutor(num_threads=num_threads)
+        executor.add_node(node)
+        executor.spin()
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            close = getattr(node, 'close', None)
+            if close is not None:
+                close()
+            node.destroy_node()
+        rclpy.try_shutdown()
+
+
+class ServiceCaller:
+    """Blocking calls to a service from inside another callback (needs a multi-threaded
+    executor and a reentrant callback group, which this sets up)."""
+
+    def __init__(self, node: Node, srv_type, name: str, timeout: float = 120.0):
+        from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
+        self.node, self.name, self.timeout = node, name, timeout
+        self.client = node.create_client(srv_type, name,
+                                         callback_group=MutuallyExclusiveCallbackGroup())
+
+    @property
+    def resolved_name(self) -> str:
+        return self.client.srv_name
+
+    def wait(self, timeout: float | None = None) -> None:
+        t = self.timeout if timeout is None else timeout
+        if not self.client.wait_for_service(timeout_sec=t):
+            raise PeerUnavailableError(f'service {self.resolved_name} is not available '
+                                       f'(waited {t:.0f} s); is its node running?')
+
+    def __call__(self, request, timeout: float | None = None):
+        t = self.timeout if timeout is None else timeout
+        if not self.client.service_is_ready():
+            self.wait(min(t, 30.0))
+        done = threading.Event()
+        future = self.client.call_async(request)
+        future.add_done_callback(lambda _f: done.set())
+        start = time.monotonic()
+        if not done.wait(t):
+            self.client.remove_pending_request(future)
+            raise PeerUnavailableError(f'service {self.resolved_name} did not answer within '
+                                       f'{t:.0f} s')
+        if future.exception() is not None:
+            raise PeerUnavailableError(f'service {self.resolved_name} failed: '
+                                       f'{future.exception()}')
+        self.last_latency = time.monotonic() - start
+        return future.result()

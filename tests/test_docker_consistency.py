@@ -1,0 +1,78 @@
+"""docker/ stays consistent with the workspace (the image itself is not built in CI: no engine).
+
+- the Dockerfile builds the whole ros2_ws/src with colcon on the official ros:jazzy image and
+  resolves system dependencies with rosdep from the package.xml files;
+- every pip pin of the image is the project's pin (requirements.txt);
+- every compose service runs `ros2 run <pkg> <exe>` for an executable the package declares, and
+  the graph's four nodes each have a service.
+"""
+from __future__ import annotations
+
+import ast
+from pathlib import Path
+import re
+
+import yaml
+
+ROOT = Path(__file__).resolve().parents[1]
+SRC = ROOT / 'ros2_ws' / 'src'
+
+
+def console_scripts(pkg: str) -> set[str]:
+    tree = ast.parse((SRC / pkg / 'setup.py').read_text())
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Dict):
+            for k, v in zip(node.keys, node.values):
+                if isinstance(k, ast.Constant) and k.value == 'console_scripts':
+                    return {ast.literal_eval(e).split('=')[0].strip() for e in v.elts}
+    return set()
+
+
+def pins(path: Path) -> dict[str, str]:
+    out = {}
+    for line in path.read_text().splitlines():
+        line = line.split('#')[0].strip()
+        if line:
+            name, _, version = line.partition('==')
+            out[re.sub(r'\[.*\]', '', name).lower()] = version
+    return out
+
+
+def test_dockerfile_builds_the_workspace_on_ros_jazzy():
+    text = (ROOT / 'docker' / 'Dockerfile').read_text()
+    assert re.search(r'^FROM ros:jazzy', text, re.M)
+    assert 'COPY ros2_ws/src ros2_ws/src' in text
+    assert 'rosdep install --from-paths ros2_ws/src' in text
+    assert 'colcon build' in text
+    assert 'ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST' in text
+    for pkg in ('latent_policy_msgs', 'latent_policy_common', 'yumi_sim_bridge',
+                'generative_models', 'em_trainer', 'evaluator', 'latent_campaign'):
+        assert (SRC / pkg / 'package.xml').is_file(), pkg
+
+
+def test_docker_pip_pins_match_the_project():
+    project = pins(ROOT / 'requirements.txt')
+    docker = pins(ROOT / 'docker' / 'requirements-docker.txt')
+    assert docker, 'requirements-docker.txt is empty'
+    for name, version in docker.items():
+        assert name in project, f'{name} is pinned for docker but not in requirements.txt'
+        assert version == project[name], f'{name}: docker {version} != project {project[name]}'
+    # Python dependencies that rosdep is told to skip must come from pip instead.
+    skipped = re.findall(r'--skip-keys "([^"]+)"',
+                         (ROOT / 'docker' / 'Dockerfile').read_text())
+    for key in ' '.join(skipped).split():
+        assert key.removeprefix('python3-') in docker, f'{key} skipped but not pip-installed'
+
+
+def test_compose_services_name_existing_executables():
+    compose = yaml.safe_load((ROOT / 'docker' / 'compose.yaml').read_text())
+    services = compose['services']
+    seen = set()
+    for name, svc in services.items():
+        cmd = svc['command']
+        assert cmd[:2] == ['ros2', 'run'], name
+        pkg, exe = cmd[2], cmd[3]
+        assert exe in console_scripts(pkg), f'{name}: {pkg} has no executable {exe}'
+        assert svc.get('network_mode') == 'host', name
+        seen.add(exe)
+    assert {'yumi_sim', 'trajectory_generator', 'evaluator', 'em_trainer'} <= seen

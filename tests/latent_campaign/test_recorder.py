@@ -6,8 +6,8 @@ import time
 
 import numpy as np
 
-from latent_campaign.bags import bag_summary, read_bag
 from latent_policy_common import conversions as cv
+from latent_policy_common.bags import bag_summary, read_bag
 
 
 def _publish_some(ros_client, n_joint=20, n_ep=5):

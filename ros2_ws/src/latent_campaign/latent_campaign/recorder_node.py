@@ -18,7 +18,7 @@ from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from std_srvs.srv import Trigger
 
-from latent_campaign.bags import SplitBagWriter, normalise_type
+from latent_policy_common.bags import SplitBagWriter, normalise_type
 from latent_policy_common.node_runtime import declare, run_node
 
 # Topics every graph has that are not worth recording.

@@ -34,7 +34,7 @@ def find_msg_dir(package: str = CUSTOM_PACKAGE) -> Path:
         cand = Path(prefix) / 'share' / package / 'msg'
         if prefix and cand.is_dir():
             return cand
-    src = Path(__file__).resolve().parents[2] / package / 'msg'
+    src = Path(__file__).resolve().parents[2] / package / 'msg'  # source checkout
     if src.is_dir():
         return src
     raise FileNotFoundError(f'no msg folder of {package} on AMENT_PREFIX_PATH; source '

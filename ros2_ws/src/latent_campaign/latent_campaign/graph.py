@@ -1,0 +1,131 @@
+"""The campaign's view of a running node graph: node processes started from their installed
+executables in one namespace and domain, and an rclpy client node with the action and service
+clients the campaign needs (spun by a background executor thread)."""
+from __future__ import annotations
+
+from dataclasses import dataclass
+import logging
+import os
+from pathlib import Path
+import threading
+import time
+
+from latent_campaign.processes import NodeProcess
+
+log = logging.getLogger(__name__)
+
+
+@dataclass
+class NodeSpec:
+    package: str
+    executable: str
+    params: dict
+
+
+class Graph:
+    """Start nodes with ``add()``; talk to them through ``client``; ``close()`` stops all."""
+
+    def __init__(self, namespace: str, domain_id: int, log_dir: Path):
+        import rclpy
+        from rclpy.context import Context
+        from rclpy.executors import MultiThreadedExecutor
+
+        self.namespace = '/' + namespace.strip('/')
+        self.domain_id = domain_id
+        self.log_dir = Path(log_dir)
+        self.log_dir.mkdir(parents=True, exist_ok=True)
+        self.env = dict(os.environ)
+        self.env.update(ROS_DOMAIN_ID=str(domain_id), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST',
+                        PYTHONUNBUFFERED='1')
+        self.env.pop('_ROS_WHEELS_BOOTSTRAP_COMPLETE', None)
+        self.procs: dict[str, NodeProcess] = {}
+        self.rclpy = rclpy
+        self.context = Context()
+        rclpy.init(context=self.context, domain_id=domain_id)
+        self.node = rclpy.create_node('campaign', namespace=self.namespace,
+                                      context=self.context)
+        self.executor = MultiThreadedExecutor(num_threads=2, context=self.context)
+        self.executor.add_node(self.node)
+        self._spin = threading.Thread(target=self.executor.spin, daemon=True)
+        self._spin.start()
+
+    def add(self, name: str, package: str, executable: str, params: dict | None = None
+            ) -> NodeProcess:
+        if name in self.procs and self.procs[name].alive():
+            return self.procs[name]
+        proc = NodeProcess(package, executable, params=params, env=self.env,
+                           log_path=self.log_dir / f'{name}.log')
+        # Namespace remap goes inside --ros-args, after the parameters.
+        if '--ros-args' not in proc.cmd:
+            proc.cmd.append('--ros-args')
+        proc.cmd += ['-r', f'__ns:={self.namespace}']
+        proc.start()
+        self.procs[name] = proc
+        log.info('started %s (pid %d): %s', name, proc.pid, ' '.join(proc.cmd))
+        return proc
+
+    def stop(self, name: str) -> int | None:
+        proc = self.procs.pop(name, None)
+        return proc.stop() if proc else None
+
+    def check_alive(self) -> None:
+        for name, p in self.procs.items():
+            if not p.alive():
+                raise RuntimeError(f'node {name} exited with {p.proc.returncode}; last output:\n'
+                                   f'{p.output()[-2000:]}')
+
+    def wait_for_service(self, client, timeout: float = 60.0) -> None:
+        end = time.monotonic() + timeout
+        while time.monotonic() < end:
+            if client.wait_for_service(timeout_sec=0.5):
+                return
+            self.check_alive()
+        raise TimeoutError(f'service {client.srv_name} did not appear within {timeout:.0f} s')
+
+    def wait_for_action(self, client, timeout: float = 60.0) -> None:
+        end = time.monotonic() + timeout
+        while time.monotonic() < end:
+            if client.wait_for_server(timeout_sec=0.5):
+                return
+            self.check_alive()
+        raise TimeoutError(f'action server {client._action_name} did not appear within '
+                           f'{timeout:.0f} s')
+
+    def call(self, client, request, timeout: float = 120.0):
+        ev = threading.Event()
+        fut = client.call_async(request)
+        fut.add_done_callback(lambda _f: ev.set())
+        if not ev.wait(timeout):
+            client.remove_pending_request(fut)
+            raise TimeoutError(f'{client.srv_name} did not answer within {timeout:.0f} s')
+        return fut.result()
+
+    def run_action(self, client, goal, feedback=None, timeout: float = 3600.0):
+        """Send a goal, forward feedback, and return the result (raises on rejection)."""
+        ev = threading.Event()
+        fut = client.send_goal_async(goal, feedback_callback=(
+            (lambda f: feedback(f.feedback)) if feedback else None))
+        fut.add_done_callback(lambda _f: ev.set())
+        if not ev.wait(60.0):
+            raise TimeoutError('action server did not answer the goal within 60 s')
+        handle = fut.result()
+        if not handle.accepted:
+            raise RuntimeError('goal rejected (see the node log)')
+        ev2 = threading.Event()
+        rfut = handle.get_result_async()
+        rfut.add_done_callback(lambda _f: ev2.set())
+        end = time.monotonic() + timeout
+        while not ev2.wait(1.0):
+            self.check_alive()
+            if time.monotonic() > end:
+                handle.cancel_goal_async()
+                raise TimeoutError(f'goal did not finish within {timeout:.0f} s')
+        return rfut.result().result
+
+    def close(self) -> None:
+        for name in list(self.procs)[::-1]:
+            rc = self.stop(name)
+            log.info('stopped %s (exit %s)', name, rc)
+        self.executor.shutdown()
+        self.node.destroy_node()
+        self.rclpy.try_shutdown(context=self.context)

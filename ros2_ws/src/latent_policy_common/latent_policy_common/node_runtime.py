@@ -4,12 +4,16 @@
   multi-threaded executor, so a node can call other nodes' services from its own callbacks;
 - ``ServiceCaller``: a blocking service call with a timeout that gives a clear error instead of a
   hang when a peer stops answering;
-- ``declare(node, name, default, description, read_only)``: parameter with a descriptor.
+- ``declare(node, name, default, description, read_only)``: parameter with a descriptor;
+- ``guarded(node)``: wraps a service callback so that an unexpected exception is logged with
+  its traceback and answered with STATUS_INTERNAL_ERROR instead of killing the node.
 """
 from __future__ import annotations
 
+import functools
 import threading
 import time
+import traceback
 from typing import Any, Callable
 
 from rcl_interfaces.msg import ParameterDescriptor
@@ -26,6 +30,21 @@ def declare(node: Node, name: str, default: Any, description: str, read_only: bo
     node.declare_parameter(name, default, ParameterDescriptor(description=description,
                                                               read_only=read_only))
     return node.get_parameter(name).value
+
+
+def guarded(node: Node, handler: Callable) -> Callable:
+    """A service callback that never raises: the node keeps serving after any bug."""
+    @functools.wraps(handler)
+    def wrapper(request, response):
+        try:
+            return handler(request, response)
+        except Exception as e:  # noqa: BLE001 - reported to the caller and logged, not hidden
+            node.get_logger().error(f'{handler.__name__} failed: {e!r}\n'
+                                    f'{traceback.format_exc()}')
+            response.status = response.STATUS_INTERNAL_ERROR
+            response.message = f'internal error: {e!r}'
+            return response
+    return wrapper
 
 
 def run_node(factory: Callable[[], Node], args=None, num_threads: int = 4) -> None:

@@ -1,0 +1,101 @@
+"""Network architectures of the paper's Appendix B (Tables 7 and 8).
+
+Trajectories travel through the networks flattened joint-major to 553 values
+(contracts.TRAJECTORY_DIM): element ``j * 79 + t`` is joint ``j`` at step ``t``, so a plain
+row-major ``reshape(N, 7, 79)`` restores the (joints, steps) layout.
+"""
+from __future__ import annotations
+
+import torch
+from torch import nn
+
+from latent_policy_common import contracts
+
+# Hidden sizes of the generator (Table 7); the encoder and discriminator mirror them.
+GENERATOR_HIDDEN = (128, 256, 512)
+DISCRIMINATOR_HIDDEN = (256, 128)
+Q_HIDDEN = 64
+
+
+def _check_latent_dim(latent_dim: int) -> int:
+    if int(latent_dim) != latent_dim or latent_dim < 1:
+        raise ValueError(f'latent_dim must be a positive integer, got {latent_dim!r}')
+    return int(latent_dim)
+
+
+def _linear_bn_relu(n_in: int, n_out: int) -> list[nn.Module]:
+    return [nn.Linear(n_in, n_out), nn.BatchNorm1d(n_out), nn.ReLU()]
+
+
+class Generator(nn.Module):
+    """g(alpha): Linear(Na,128)+BN+ReLU, Linear(128,256)+BN+ReLU, Linear(256,512)+BN+ReLU,
+    Linear(512,553), reshaped joint-major to (7, 79) (Appendix B, Table 7).
+
+    The VAE decoder and the InfoGAN generator are this same network.
+    """
+
+    def __init__(self, latent_dim: int):
+        super().__init__()
+        self.latent_dim = _check_latent_dim(latent_dim)
+        layers: list[nn.Module] = []
+        n_in = self.latent_dim
+        for n_out in GENERATOR_HIDDEN:
+            layers += _linear_bn_relu(n_in, n_out)
+            n_in = n_out
+        layers.append(nn.Linear(n_in, contracts.TRAJECTORY_DIM))
+        self.net = nn.Sequential(*layers)
+
+    def forward(self, alpha: torch.Tensor) -> torch.Tensor:
+        """(N, Na) latents -> (N, 7, 79) trajectories (in the family's data space)."""
+        return self.net(alpha).reshape(-1, *contracts.TRAJECTORY_SHAPE)
+
+
+class Encoder(nn.Module):
+    """q(alpha | tau) of the beta-VAE: the generator mirrored, Linear(553,512)+BN+ReLU,
+    Linear(512,256)+BN+ReLU, Linear(256,128)+BN+ReLU, then two Linear(128,Na) heads for the
+    mean and the log standard deviation of the diagonal Gaussian posterior (Appendix B.1).
+    """
+
+    def __init__(self, latent_dim: int):
+        super().__init__()
+        self.latent_dim = _check_latent_dim(latent_dim)
+        layers: list[nn.Module] = []
+        n_in = contracts.TRAJECTORY_DIM
+        for n_out in reversed(GENERATOR_HIDDEN):
+            layers += _linear_bn_relu(n_in, n_out)
+            n_in = n_out
+        self.body = nn.Sequential(*layers)
+        self.mean = nn.Linear(n_in, self.latent_dim)
+        self.log_std = nn.Linear(n_in, self.latent_dim)
+
+    def forward(self, tau: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """(N, 7, 79) or (N, 553) trajectories -> (mean, log_std), each (N, Na)."""
+        h = self.body(tau.reshape(-1, contracts.TRAJECTORY_DIM))
+        return self.mean(h), self.log_std(h)
+
+
+class DiscriminatorQ(nn.Module):
+    """InfoGAN discriminator D and Q network sharing their body (Appendix B.2, Table 8).
+
+    Shared: Linear(553,256)+ReLU, Linear(256,128)+ReLU.  D head: Linear(128,1)+Sigmoid.
+    Q head: Linear(128,64), Linear(64,Na) -- the mean of a unit-variance Gaussian
+    Q(alpha | tau) over the latent code (Table 8 lists no activation between the two layers).
+    """
+
+    def __init__(self, latent_dim: int):
+        super().__init__()
+        self.latent_dim = _check_latent_dim(latent_dim)
+        layers: list[nn.Module] = []
+        n_in = contracts.TRAJECTORY_DIM
+        for n_out in DISCRIMINATOR_HIDDEN:
+            layers += [nn.Linear(n_in, n_out), nn.ReLU()]
+            n_in = n_out
+        self.shared = nn.Sequential(*layers)
+        self.d_head = nn.Sequential(nn.Linear(n_in, 1), nn.Sigmoid())
+        self.q_head = nn.Sequential(nn.Linear(n_in, Q_HIDDEN),
+                                    nn.Linear(Q_HIDDEN, self.latent_dim))
+
+    def forward(self, tau: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """(N, 7, 79) or (N, 553) trajectories -> (D probability (N,), Q mean (N, Na))."""
+        h = self.shared(tau.reshape(-1, contracts.TRAJECTORY_DIM))
+        return self.d_head(h).squeeze(-1), self.q_head(h)

@@ -1,0 +1,126 @@
+"""InfoGAN (paper Section 5.1, eq. 12) and the per-element [-1, 1] data scaler.
+
+All N_alpha latent dims are the code alpha ~ U(-1, 1) (no separate noise input); Q models a
+unit-variance Gaussian over alpha whose mean is the Q head's output.  One training step:
+
+1. D step (maximise eq. 12 over D; Q, which shares D's body, is trained here too)::
+
+       m_loss = 0.5 * (BCE(D(tau), 1) + BCE(D(g(alpha)), 0))
+       loss_D = m_loss + i_loss(g(alpha) detached)
+
+2. G step (non-saturating generator loss)::
+
+       g_loss = BCE(D(g(alpha)), 1)
+       i_loss = lambda * mean over the batch of 0.5 * ||alpha - Q_mean(g(alpha))||^2
+       loss_G = g_loss + i_loss
+
+``i_loss`` is eq. 12's right term (-lambda E log Q(alpha|tau) up to the Gaussian's constant).
+The recorded columns are Table 2's: G loss = ``g_loss``, I loss = ``i_loss`` (weighted by
+lambda, as in eq. 12), M loss = ``m_loss``, the discriminator's loss averaged over real and
+fake (the paper does not define its M loss; its values 0.54-0.78 sit where a mean BCE does).
+"""
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import torch
+from torch import nn
+import torch.nn.functional as F
+
+from generative_models.architectures import DiscriminatorQ, Generator
+from latent_policy_common import contracts
+
+SCALER_KIND = 'minmax_per_element'
+# Elements whose range over the data set is below this (e.g. the zero padding) map to 0 and
+# back to their constant value.
+_MIN_HALF_RANGE = 1e-6
+
+
+class MinMaxScaler:
+    """Per-element affine map of (7, 79) trajectories onto [-1, 1] (min/max over the data set)."""
+
+    def __init__(self, data_min: np.ndarray, data_max: np.ndarray):
+        lo = np.asarray(data_min, dtype=np.float64).reshape(contracts.TRAJECTORY_SHAPE)
+        hi = np.asarray(data_max, dtype=np.float64).reshape(contracts.TRAJECTORY_SHAPE)
+        if not (np.all(np.isfinite(lo)) and np.all(np.isfinite(hi)) and np.all(hi >= lo)):
+            raise ValueError('scaler bounds must be finite with data_max >= data_min')
+        self.data_min = lo
+        self.data_max = hi
+        half = 0.5 * (hi - lo)
+        self.center = 0.5 * (hi + lo)
+        self.half_range = np.where(half < _MIN_HALF_RANGE, 1.0, half)
+
+    @classmethod
+    def fit(cls, trajectories: np.ndarray) -> MinMaxScaler:
+        arr = contracts.check_trajectories(trajectories)
+        return cls(arr.min(axis=0), arr.max(axis=0))
+
+    def transform(self, trajectories: np.ndarray) -> np.ndarray:
+        arr = np.asarray(trajectories, dtype=np.float64)
+        return ((arr - self.center) / self.half_range).astype(np.float32)
+
+    def inverse_transform(self, scaled: np.ndarray) -> np.ndarray:
+        arr = np.asarray(scaled, dtype=np.float64)
+        return (arr * self.half_range + self.center).astype(np.float32)
+
+    def torch_params(self, device: torch.device | str) -> tuple[torch.Tensor, torch.Tensor]:
+        """(center, half_range) as float32 tensors (7, 79) on ``device`` for batched unscaling."""
+        return (torch.as_tensor(self.center, dtype=torch.float32, device=device),
+                torch.as_tensor(self.half_range, dtype=torch.float32, device=device))
+
+    def to_dict(self) -> dict[str, Any]:
+        return {'kind': SCALER_KIND, 'data_min': self.data_min.ravel().tolist(),
+                'data_max': self.data_max.ravel().tolist()}
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> MinMaxScaler:
+        if not isinstance(d, dict) or d.get('kind') != SCALER_KIND:
+            raise ValueError(f'scaler must be a dict with kind {SCALER_KIND!r}, got {d!r:.80}')
+        lo, hi = np.asarray(d['data_min']), np.asarray(d['data_max'])
+        if lo.size != contracts.TRAJECTORY_DIM or hi.size != contracts.TRAJECTORY_DIM:
+            raise ValueError(f'scaler bounds must have {contracts.TRAJECTORY_DIM} values each')
+        return cls(lo, hi)
+
+
+class InfoGAN(nn.Module):
+    """Generator g(alpha) (Table 7) and the shared discriminator / Q network (Table 8)."""
+
+    def __init__(self, latent_dim: int):
+        super().__init__()
+        self.latent_dim = int(latent_dim)
+        self.generator = Generator(latent_dim)
+        self.discriminator = DiscriminatorQ(latent_dim)
+
+
+def info_nll(alpha: torch.Tensor, q_mean: torch.Tensor) -> torch.Tensor:
+    """-log Q(alpha|tau) of a unit-variance Gaussian, without its constant, batch mean."""
+    return 0.5 * (alpha - q_mean).pow(2).sum(dim=1).mean()
+
+
+def infogan_step(model: InfoGAN, real: torch.Tensor, info_lambda: float,
+                 opt_g: torch.optim.Optimizer, opt_d: torch.optim.Optimizer,
+                 noise: torch.Generator | None = None) -> dict[str, float]:
+    """One D step and one G step on a mini-batch of scaled trajectories (see module docstring)."""
+    n = real.shape[0]
+    alpha = torch.rand((n, model.latent_dim), generator=noise, device=real.device,
+                       dtype=real.dtype) * 2.0 - 1.0  # U(-1, 1), the InfoGAN prior
+    ones = torch.ones(n, device=real.device, dtype=real.dtype)
+    zeros = torch.zeros_like(ones)
+    fake = model.generator(alpha)
+
+    opt_d.zero_grad(set_to_none=True)
+    d_real, _ = model.discriminator(real)
+    d_fake, q_mean = model.discriminator(fake.detach())
+    m_loss = 0.5 * (F.binary_cross_entropy(d_real, ones) + F.binary_cross_entropy(d_fake, zeros))
+    (m_loss + info_lambda * info_nll(alpha, q_mean)).backward()
+    opt_d.step()
+
+    opt_g.zero_grad(set_to_none=True)
+    d_fake, q_mean = model.discriminator(fake)
+    g_loss = F.binary_cross_entropy(d_fake, ones)
+    i_loss = info_lambda * info_nll(alpha, q_mean)
+    (g_loss + i_loss).backward()
+    opt_g.step()
+    return {'g_loss': g_loss.item(), 'i_loss': i_loss.item(), 'm_loss': m_loss.item(),
+            'd_real': d_real.mean().item(), 'd_fake': d_fake.mean().item()}

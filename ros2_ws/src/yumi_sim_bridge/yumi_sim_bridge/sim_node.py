@@ -1,0 +1,189 @@
+"""yumi_sim node: the simulated YuMi picking scene on the ROS graph (thin layer over YumiSim).
+
+Services (relative names):
+  reset_scene           latent_policy_msgs/ResetScene: seed -> image, object pose, task state z
+  reset_scenes          latent_policy_msgs/ResetScenes: seeds -> images [N,H,W,3], task states
+  execute_trajectories  latent_policy_msgs/ExecuteTrajectories: (N,7,79) joint velocities ->
+                        end states, rewards, success, per-item status; ``as_motion`` (N = 1)
+                        also publishes the arm's configuration at every 0.1 s step
+Topics:
+  joint_states          sensor_msgs/JointState, right arm in chain order, at joint_state_rate
+  camera/image_raw      sensor_msgs/Image (rgb8), on reset when publish_image is set
+  camera/camera_info    sensor_msgs/CameraInfo, with every image
+Malformed requests get STATUS_INVALID_REQUEST and the reason; the node keeps serving.
+"""
+from __future__ import annotations
+
+import threading
+import time
+
+import numpy as np
+from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
+from rclpy.node import Node
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import CameraInfo, Image, JointState
+
+from latent_policy_common import contracts
+from latent_policy_common import conversions as cv
+from latent_policy_common.node_runtime import declare, guarded, run_node
+from latent_policy_msgs.srv import ExecuteTrajectories, ResetScene, ResetScenes
+from yumi_sim_bridge.simulator import MODES, YumiSim
+
+IMAGE_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+# Reliable with a deep queue: a motion is a burst of 80 states that a bag must hold completely.
+# A reliable publisher still serves best-effort (sensor-data) subscribers such as RViz.
+JOINT_QOS = QoSProfile(depth=200, reliability=ReliabilityPolicy.RELIABLE)
+
+
+class YumiSimNode(Node):
+
+    def __init__(self):
+        super().__init__('yumi_sim')
+        self.seed = int(declare(self, 'seed', 0, 'Seed of the scene drawn at start-up',
+                                read_only=True))
+        self.mode = declare(self, 'execution_mode', 'kinematic',
+                            f'Default execution mode: {" | ".join(MODES)}', read_only=True)
+        if self.mode not in MODES:
+            raise ValueError(f'execution_mode must be one of {MODES}; got {self.mode!r}')
+        w = int(declare(self, 'image_width', 128, 'Observation image width (px)',
+                        read_only=True))
+        h = int(declare(self, 'image_height', 128, 'Observation image height (px)',
+                        read_only=True))
+        gravity = bool(declare(self, 'gravity', False, 'Physics mode under gravity',
+                               read_only=True))
+        rate = float(declare(self, 'joint_state_rate', 2.0, 'joint_states rate (Hz)'))
+        self.motion_realtime = bool(declare(self, 'motion_realtime', True,
+                                            'Pace as_motion joint states at 0.1 s per step'))
+        self.check_table = bool(declare(self, 'check_table', True,
+                                        'Compute the below-table item flag'))
+        self.sim = YumiSim(width=w, height=h, gravity=gravity)
+        self.lock = threading.Lock()  # one pybullet client: one caller at a time
+        self.q = np.asarray(contracts.HOME_POSE, dtype=np.float64).copy()
+        self.joint_pub = self.create_publisher(JointState, 'joint_states', JOINT_QOS)
+        self.image_pub = self.create_publisher(Image, 'camera/image_raw', IMAGE_QOS)
+        self.info_pub = self.create_publisher(CameraInfo, 'camera/camera_info', IMAGE_QOS)
+        group = MutuallyExclusiveCallbackGroup()
+        self.create_service(ResetScene, 'reset_scene', guarded(self, self.on_reset),
+                            callback_group=group)
+        self.create_service(ResetScenes, 'reset_scenes', guarded(self, self.on_reset_scenes),
+                            callback_group=group)
+        self.create_service(ExecuteTrajectories, 'execute_trajectories',
+                            guarded(self, self.on_execute),
+                            callback_group=group)
+        self.create_timer(1.0 / rate if rate > 0 else 1e9, self.publish_joint_state)
+        with self.lock:
+            self.sim.reset(self.seed)
+        self.get_logger().info(f'yumi_sim ready: {w}x{h} images, {self.mode} execution, '
+                               f'scene seed {self.seed}')
+
+    # --- topics ---------------------------------------------------------------------------
+    def publish_joint_state(self, q: np.ndarray | None = None, qdot=None) -> None:
+        self.joint_pub.publish(cv.joint_state_msg(self.q if q is None else q, qdot,
+                                                  stamp=self.get_clock().now().to_msg()))
+
+    def publish_image(self, img: np.ndarray, w: int, h: int) -> None:
+        stamp = self.get_clock().now().to_msg()
+        info = self.sim.camera_info(w, h)
+        self.image_pub.publish(cv.image_to_msg(img, stamp, info['frame_id']))
+        msg = CameraInfo()
+        msg.header.stamp, msg.header.frame_id = stamp, info['frame_id']
+        msg.width, msg.height = info['width'], info['height']
+        msg.distortion_model = info['distortion_model']
+        msg.d, msg.k, msg.r, msg.p = info['d'], info['k'], info['r'], info['p']
+        self.info_pub.publish(msg)
+
+    # --- services -------------------------------------------------------------------------
+    def on_reset(self, req, resp):
+        R = ResetScene.Response
+        try:
+            w, h = (req.image_width or None), (req.image_height or None)
+            with self.lock:
+                img, (pos, quat), z = self.sim.reset(int(req.seed), w, h)
+            self.q = np.asarray(contracts.HOME_POSE, dtype=np.float64).copy()
+        except ValueError as e:
+            resp.status, resp.message = R.STATUS_INVALID_REQUEST, str(e)
+            return resp
+        resp.image = cv.image_to_msg(img, self.get_clock().now().to_msg())
+        p = resp.object_pose
+        p.position.x, p.position.y, p.position.z = (float(v) for v in pos)
+        (p.orientation.x, p.orientation.y, p.orientation.z,
+         p.orientation.w) = (float(v) for v in quat)
+        resp.task_state = cv.array_to_pose2d(z)
+        resp.joint_state = cv.joint_state_msg(self.q)
+        if req.publish_image:
+            self.publish_image(img, img.shape[1], img.shape[0])
+        resp.status = R.STATUS_OK
+        return resp
+
+    def on_reset_scenes(self, req, resp):
+        R = ResetScenes.Response
+        try:
+            if len(req.seeds) == 0:
+                raise ValueError('no seeds given')
+            w, h = (req.image_width or None), (req.image_height or None)
+            with self.lock:
+                images, z = self.sim.reset_batch([int(s) for s in req.seeds], req.render, w, h)
+        except ValueError as e:
+            resp.status, resp.message = R.STATUS_INVALID_REQUEST, str(e)
+            return resp
+        if images is not None:
+            resp.image_height, resp.image_width = int(images.shape[1]), int(images.shape[2])
+            resp.images = images.tobytes()
+        resp.task_states = cv.to_float64_list(z)
+        resp.status = R.STATUS_OK
+        return resp
+
+    def on_execute(self, req, resp):
+        R = ExecuteTrajectories.Response
+        try:
+            n = int(req.num_trajectories)
+            traj = cv.trajectories_from_flat(req.trajectories, n, req.num_joints, req.num_steps)
+            mode = req.mode or self.mode
+            if mode not in MODES:
+                raise ValueError(f'unknown mode {mode!r}; expected one of {MODES}')
+            z = None
+            if len(req.task_states):
+                z = cv.from_float_field(req.task_states, np.float64)
+                if z.size != 3 * n:
+                    raise ValueError(f'task_states must hold {n} x 3 values, got {z.size}')
+                z = z.reshape(n, 3)
+            if req.as_motion and n != 1:
+                raise ValueError(f'as_motion executes one trajectory; got {n}')
+            with self.lock:
+                res = self.sim.execute(traj, z, mode=mode, check_table=self.check_table)
+                path = self.sim.joint_path(traj[0]) if req.as_motion else None
+        except ValueError as e:
+            resp.status, resp.message = R.STATUS_INVALID_REQUEST, str(e)
+            self.get_logger().warning(f'execute_trajectories rejected: {e}')
+            return resp
+        if path is not None:
+            self.play_motion(path, traj[0])
+        resp.end_states = cv.to_float64_list(res.end_states)
+        resp.rewards = cv.to_float64_list(res.rewards)
+        resp.success = [bool(s) for s in res.success]
+        resp.item_status = np.asarray(res.item_status, np.uint8).tobytes()
+        resp.status = R.STATUS_OK
+        return resp
+
+    def play_motion(self, path: np.ndarray, traj: np.ndarray) -> None:
+        """Publish the arm's configuration at every 0.1 s step of one executed trajectory."""
+        start = time.monotonic()
+        for t, q in enumerate(path):
+            if self.motion_realtime:
+                delay = start + t * contracts.DT - time.monotonic()
+                if delay > 0:
+                    time.sleep(delay)
+            qdot = traj[:, t] if t < contracts.NUM_STEPS else np.zeros(contracts.NUM_JOINTS)
+            self.publish_joint_state(q, qdot)
+        self.q = np.asarray(path[-1], dtype=np.float64).copy()
+
+    def close(self) -> None:
+        self.sim.close()
+
+
+def main(args=None) -> None:
+    run_node(YumiSimNode, args=args)
+
+
+if __name__ == '__main__':
+    main()

@@ -69,3 +69,27 @@ def ros_client(ros_domain_id):
     client = RosClient(ros_domain_id)
     yield client
     client.close()
+
+
+@pytest.fixture(scope='session')
+def demo_dataset(tmp_path_factory):
+    """A small real demonstration data set (yumi_sim_bridge planner), built once per run."""
+    from latent_policy_common.dataset import save_dataset
+    from yumi_sim_bridge.demonstrations import build_dataset
+    path = tmp_path_factory.mktemp('data') / 'dataset'
+    save_dataset(path, build_dataset(400, seed=0))
+    return path
+
+
+@pytest.fixture(scope='session')
+def tiny_models(demo_dataset, tmp_path_factory):
+    """A models/ folder with one briefly trained beta-VAE and InfoGAN (N_alpha = 2)."""
+    from generative_models.grid import get_spec, profile_config
+    from generative_models.training import train
+    models = tmp_path_factory.mktemp('models')
+    for model_id in ('VAE1', 'GAN1'):
+        spec = get_spec(model_id)
+        cfg = profile_config('quick', spec.family).replace(epochs=4)
+        train(spec, demo_dataset, models / model_id, config=cfg, seed=0, device='cpu',
+              threads=1)
+    return models

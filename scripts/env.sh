@@ -25,10 +25,17 @@ if [ -d "$_lp_install" ]; then
       [ -d "$_lp_sp" ] && _lp_py="$_lp_sp${_lp_py:+:$_lp_py}"
     done
     [ -d "$_lp_pkg/lib" ] && _lp_ld="$_lp_pkg/lib${_lp_ld:+:$_lp_ld}"
+    # Console scripts (what `ros2 run <pkg> <exe>` executes) also go on PATH.
+    _lp_bin="$_lp_pkg/lib/$(basename "$_lp_pkg")"
+    if [ -d "$_lp_bin" ]; then
+      case ":$PATH:" in *":$_lp_bin:"*) ;; *) PATH="$_lp_bin:$PATH";; esac
+    fi
   done
 fi
+case ":$PATH:" in *":$LP_ROOT/scripts/bin:"*) ;; *) PATH="$LP_ROOT/scripts/bin:$PATH";; esac
+export PATH
 export AMENT_PREFIX_PATH="$_lp_ament"
 export CMAKE_PREFIX_PATH="$_lp_ament"
 export PYTHONPATH="$_lp_py"
 export LD_LIBRARY_PATH="$_lp_ld"
-unset _lp_root _lp_install _lp_ament _lp_py _lp_ld _lp_pkg _lp_sp
+unset _lp_root _lp_install _lp_ament _lp_py _lp_ld _lp_pkg _lp_sp _lp_bin

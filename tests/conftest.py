@@ -50,8 +50,10 @@ def launch(node_env, tmp_path):
 
     def _launch(package: str, executable: str, params: dict | None = None,
                 args: list[str] | None = None, name: str | None = None,
-                env: dict | None = None, command: list[str] | None = None) -> NodeProcess:
+                env: dict | None = None, command: list[str] | None = None,
+                namespace: str | None = None) -> NodeProcess:
         proc = NodeProcess(package, executable, params=params, args=args, command=command,
+                           namespace=namespace,
                            env={**node_env, **(env or {})},
                            log_path=tmp_path / f'{name or executable}-{len(procs)}.log')
         procs.append(proc)

@@ -20,10 +20,10 @@ def graph(launch, ros_client, tiny_models):
     from rclpy.action import ActionClient
 
     from latent_policy_msgs.action import EvaluateModel
-    procs = [launch('yumi_sim_bridge', 'yumi_sim', args=['-r', '__ns:=/e']),
+    procs = [launch('yumi_sim_bridge', 'yumi_sim', namespace='/e'),
              launch('generative_models', 'trajectory_generator',
-                    params={'models_dir': str(tiny_models)}, args=['-r', '__ns:=/e']),
-             launch('evaluator', 'evaluator', args=['-r', '__ns:=/e'])]
+                    params={'models_dir': str(tiny_models)}, namespace='/e'),
+             launch('evaluator', 'evaluator', namespace='/e')]
     client = ActionClient(ros_client.node, EvaluateModel, '/e/evaluate_model')
     assert client.wait_for_server(timeout_sec=60.0), procs[-1].output()
     return procs, client

@@ -14,7 +14,7 @@ def gen(launch, ros_client, tiny_models):
     from latent_policy_msgs.srv import GenerateTrajectories, SelectModel
     proc = launch('generative_models', 'trajectory_generator',
                   params={'models_dir': str(tiny_models), 'model': 'VAE1'},
-                  args=['-r', '__ns:=/g'])
+                  namespace='/g')
     node = ros_client.node
     c = {'gen': node.create_client(GenerateTrajectories, '/g/generate_trajectories'),
          'sel': node.create_client(SelectModel, '/g/select_model')}

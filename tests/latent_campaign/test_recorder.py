@@ -36,7 +36,7 @@ def test_records_and_decodes_with_two_readers(launch, ros_client, tmp_path):
     bag = tmp_path / 'bag'
     rec = launch('latent_campaign', 'bag_recorder',
                  params={'bag_path': str(bag), 'split_seconds': 1.0},
-                 args=['-r', '__ns:=/rec'])
+                 namespace='/rec')
     _publish_some(ros_client)
     assert rec.stop() == 0, rec.output()
     summary = bag_summary(bag)
@@ -62,7 +62,7 @@ def test_killed_recorder_leaves_an_openable_bag(launch, ros_client, tmp_path):
     bag = tmp_path / 'bag'
     rec = launch('latent_campaign', 'bag_recorder',
                  params={'bag_path': str(bag), 'split_seconds': 0.5},
-                 args=['-r', '__ns:=/rec'])
+                 namespace='/rec')
     _publish_some(ros_client, n_joint=5, n_ep=5)
     time.sleep(1.5)  # > split_seconds: the episodes are in a closed split
     rec.kill()

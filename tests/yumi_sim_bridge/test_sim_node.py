@@ -12,7 +12,7 @@ from latent_policy_common import conversions as cv
 def sim(launch, ros_client):
     from latent_policy_msgs.srv import ExecuteTrajectories, ResetScene, ResetScenes
     proc = launch('yumi_sim_bridge', 'yumi_sim', params={'motion_realtime': False},
-                  args=['-r', '__ns:=/t'])
+                  namespace='/t')
     node = ros_client.node
     clients = {
         'reset': node.create_client(ResetScene, '/t/reset_scene'),

@@ -196,8 +196,11 @@ class EvaluatorNode(Node):
                 goal_handle.canceled()
             else:
                 goal_handle.abort()
-            log = self.get_logger().info if status == R.STATUS_OK else self.get_logger().error
-            log(f'{goal.model_id}: {message}')
+            # rclpy forbids one call site logging at two severities: two call sites.
+            if status == R.STATUS_OK:
+                self.get_logger().info(f'{goal.model_id}: {message}')
+            else:
+                self.get_logger().error(f'{goal.model_id}: {message}')
             return result
 
         try:

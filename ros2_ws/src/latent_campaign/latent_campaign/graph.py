@@ -3,7 +3,6 @@ executables in one namespace and domain, and an rclpy client node with the actio
 clients the campaign needs (spun by a background executor thread)."""
 from __future__ import annotations
 
-from dataclasses import dataclass
 import logging
 import os
 from pathlib import Path
@@ -13,13 +12,6 @@ import time
 from latent_campaign.processes import NodeProcess
 
 log = logging.getLogger(__name__)
-
-
-@dataclass
-class NodeSpec:
-    package: str
-    executable: str
-    params: dict
 
 
 class Graph:
@@ -54,11 +46,7 @@ class Graph:
         if name in self.procs and self.procs[name].alive():
             return self.procs[name]
         proc = NodeProcess(package, executable, params=params, env=self.env,
-                           log_path=self.log_dir / f'{name}.log')
-        # Namespace remap goes inside --ros-args, after the parameters.
-        if '--ros-args' not in proc.cmd:
-            proc.cmd.append('--ros-args')
-        proc.cmd += ['-r', f'__ns:={self.namespace}']
+                           log_path=self.log_dir / f'{name}.log', namespace=self.namespace)
         proc.start()
         self.procs[name] = proc
         log.info('started %s (pid %d): %s', name, proc.pid, ' '.join(proc.cmd))

@@ -60,12 +60,13 @@ class NodeProcess:
 
     def __init__(self, package: str, executable: str, params: dict | None = None,
                  args: list[str] | None = None, env: dict | None = None,
-                 log_path: Path | None = None, command: list[str] | None = None):
+                 log_path: Path | None = None, command: list[str] | None = None,
+                 namespace: str | None = None):
         self.package, self.executable = package, executable
         # ``command`` runs a tool script instead of an installed executable (test peers only).
         self.cmd = list(command) if command else [str(executable_path(package, executable))]
         self.cmd += list(args or [])
-        ros_args = param_args(params)
+        ros_args = param_args(params) + (['-r', f'__ns:={namespace}'] if namespace else [])
         if ros_args:
             self.cmd += ['--ros-args'] + ros_args
         self.env = env

@@ -1,0 +1,83 @@
+"""train_policy: one EM policy training run with the cores in this process (no ROS graph).
+
+    train_policy --models-dir runs/quick/models --model VAE5 --seed 0 --output runs/p/VAE5/0
+    train_policy --method trajectory_space --seed 0 --output runs/p/baseline/0
+
+Prints one line per iteration; an existing run folder is resumed.
+"""
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import logging
+import sys
+
+# The baseline's exploration std in rad/s (bench/bench_em.py tuning); latents use the prior's.
+BASELINE_INIT_STD = 0.5
+
+
+def make_config(method: str, seed: int, iterations: int, batch_size: int, reward_target: float,
+                latent_dim: int = 3, prior: str = 'normal', overrides: dict | None = None):
+    """The EMConfig of one run, shared by this CLI and the em_trainer node."""
+    from em_trainer.baseline import trajectory_space_config
+    from em_trainer.em import METHOD_TRAJECTORY_SPACE, EMConfig
+    cfg = EMConfig(seed=seed, iterations=iterations, batch_size=batch_size,
+                   latent_dim=latent_dim, prior=prior, reward_target=reward_target)
+    if method == METHOD_TRAJECTORY_SPACE:
+        cfg = trajectory_space_config(cfg, init_std=BASELINE_INIT_STD)
+    elif method != cfg.method:
+        raise ValueError(f'unknown method {method!r}')
+    return dataclasses.replace(cfg, **(overrides or {}))
+
+
+def build_config(args, latent_dim: int, prior: str):
+    return make_config(args.method, args.seed, args.iterations, args.batch_size,
+                       args.reward_target, latent_dim, prior,
+                       json.loads(args.config) if args.config else None)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
+    ap.add_argument('--method', choices=('latent', 'trajectory_space'), default='latent')
+    ap.add_argument('--models-dir', help='registry folder (models/<id>/)')
+    ap.add_argument('--model', help='model id (or folder) for the latent EM')
+    ap.add_argument('--seed', type=int, default=0)
+    ap.add_argument('--iterations', type=int, default=20)
+    ap.add_argument('--batch-size', type=int, default=64)
+    ap.add_argument('--reward-target', type=float, default=0.6)
+    ap.add_argument('--config', help='JSON object of further EMConfig fields')
+    ap.add_argument('--threads', type=int, default=1)
+    ap.add_argument('--output', required=True, help='run folder (resumed when it exists)')
+    args = ap.parse_args(argv)
+    logging.basicConfig(level=logging.INFO, format='%(message)s')
+    import torch
+
+    from em_trainer.local_env import LocalEnvironment
+    from em_trainer.runs import run_training
+    from yumi_sim_bridge.simulator import YumiSim
+    torch.set_num_threads(args.threads)
+    model = None
+    try:
+        if args.method == 'latent':
+            if not args.model:
+                ap.error('--model is required for the latent EM')
+            from generative_models.registry import load_model
+            model = load_model(args.model, args.models_dir)
+            cfg = build_config(args, model.latent_dim, model.prior)
+        else:
+            cfg = build_config(args, 3, 'normal')
+        with YumiSim() as sim:
+            res = run_training(LocalEnvironment(sim, model), cfg, args.output,
+                               on_iteration=lambda log: print(
+                                   f'iteration {log.iteration}: episodes {log.episodes} '
+                                   f'mean reward {log.mean_reward:.4f}', flush=True))
+    except (ValueError, FileNotFoundError) as e:
+        print(f'train_policy: {e}', file=sys.stderr)
+        return 2
+    print(json.dumps({k: res[k] for k in ('max_average_reward', 'episodes_to_target')}))
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

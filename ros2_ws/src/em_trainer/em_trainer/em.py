@@ -1,0 +1,627 @@
+"""EM policy search over latent actions (paper Section 4, Algorithm 1, eqs. (7)-(9)).
+
+One iteration (:meth:`EMTrainer.run_iteration`):
+
+1. draw N scene seeds (derived from the run seed and the iteration, so a resumed run draws the
+   same scenes), reset the environment: images s_i and task states z_i;
+2. sample u_i ~ pi_theta(. | s_i) -- always from pi_theta, never from q_phi (Section 4.1) --,
+   map to alpha_i = squash(u_i), generate tau_i = g(alpha_i), execute, get terminal r_i;
+3. E-step (eq. 8): maximise E[q_phi(u|z)/pi_theta(u|s) A - kl_coef KL(q_phi(.|z) || pi_theta(.|s))]
+   over phi, A = r - V(z), up to ``e_epochs`` minibatch epochs inside a KL trust region of
+   radius ``e_kl_limit`` (TRPO's constraint); pi_theta is the (frozen) policy that
+   drew the samples, so the ratio is a proper importance weight;
+4. M-step (eq. 9): minimise KL(q_phi(.|z) || pi_theta(.|s)) over theta, supervised on the
+   images (input remapping, Appendix C);
+5. (steps 3-4 repeat ``inner_rounds`` times: Algorithm 1's inner "repeat"), then update V(z).
+
+Randomness: network initialisation uses ``config.seed``; every iteration's scene seeds, action
+noise and minibatch orders come from ``np.random.SeedSequence([seed, stream, iteration])``,
+so a run is a pure function of (seed, environment) on CPU, and a run resumed from the checkpoint
+of iteration k continues exactly as the uninterrupted run (no RNG state to save).
+"""
+from __future__ import annotations
+
+import copy
+import dataclasses
+from dataclasses import dataclass
+import logging
+import time
+from typing import Any, Callable, Optional
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+
+from em_trainer.actions import (
+    SQUASH_AUTO,
+    SQUASHES,
+    LatentActionSpace,
+    TrajectoryActionSpace,
+    resolve_squash,
+)
+from em_trainer.environment import Environment, check_execute_output, check_reset_output
+from em_trainer.policies import (
+    ImagePolicy,
+    ValueFunction,
+    VariationalPolicy,
+    diag_gaussian_kl,
+    diag_gaussian_log_prob,
+)
+from latent_policy_common import contracts
+
+logger = logging.getLogger('em_trainer')
+
+METHOD_LATENT = 'latent'
+METHOD_TRAJECTORY_SPACE = 'trajectory_space'
+METHODS = (METHOD_LATENT, METHOD_TRAJECTORY_SPACE)
+KL_REFERENCE_SAMPLING = 'sampling'
+KL_REFERENCE_CURRENT = 'current'
+
+# Independent random streams per iteration (SeedSequence([seed, stream, iteration])).
+STREAM_SCENES = 0
+STREAM_ACTIONS = 1
+STREAM_MINIBATCH = 2
+STREAM_EVALUATION = 3
+_LOG_RATIO_MAX = 20.0  # overflow guard on log(q/pi); far outside any trust region
+
+
+@dataclass
+class EMConfig:
+    """Hyper-parameters of one EM training run (JSON-serialisable; stored in config.json)."""
+
+    method: str = METHOD_LATENT
+    """'latent' (the paper: policy over the generative model's latent) or 'trajectory_space'
+    (the baseline: the same optimiser over the 553-dim trajectory, no generative model)."""
+    seed: int = 0
+    """Run seed: network initialisation, scene seeds, action noise, minibatch orders."""
+    iterations: int = 50
+    """Total EM iterations of the run (may be raised when resuming)."""
+    batch_size: int = 64
+    """N of Algorithm 1: episodes (scenes) per iteration."""
+    latent_dim: int = 3
+    """Na, the generative model's latent size (ignored for 'trajectory_space')."""
+    prior: str = contracts.PRIOR_NORMAL
+    """The generative model's latent prior: 'normal' (beta-VAE) or 'uniform' (InfoGAN)."""
+    action_squash: str = SQUASH_AUTO
+    """u -> alpha: 'auto' (identity for 'normal', tanh for 'uniform'), 'none', 'tanh', 'clip'."""
+    init_std: Optional[float] = None
+    """Initial std of both policies' Gaussians; None: 1.0 for 'latent' (pi = the N(0, I)
+    prior; tanh(N(0, 1)) spreads over (-1, 1)), 0.5 rad/s per element for 'trajectory_space'."""
+    min_std: float = 0.01
+    """Lower clamp of the policies' std (keeps exploration and log-probs finite)."""
+    max_std: float = 2.0
+    """Upper clamp of the policies' std."""
+    kl_coef: float = 1.0
+    """Weight of the trust-region term KL(q_phi || pi_theta) in eq. (8) (the paper uses 1)."""
+    kl_reference: str = KL_REFERENCE_SAMPLING
+    """pi_theta in eq. (8)'s KL term: 'sampling' (the policy that drew the batch) or 'current'
+    (re-evaluated after each M-step of the inner loop; differs only when inner_rounds > 1)."""
+    normalize_advantages: bool = True
+    """Standardise A = r - V(z) over the batch (zero mean, unit std) before eq. (8); scales the
+    surrogate against the KL term independently of the reward's scale."""
+    inner_rounds: int = 1
+    """Repetitions of (E-step, M-step) per iteration (Algorithm 1's inner 'repeat')."""
+    e_epochs: int = 20
+    """Minibatch epochs of the E-step per round (at most: see e_kl_limit)."""
+    e_kl_limit: Optional[float] = 1.0
+    """Trust-region radius delta (nats) of the E-step, as TRPO's constraint: an epoch whose
+    result has batch-mean KL(q_phi || pi_theta) > delta is undone (parameters and Adam state)
+    and the E-step ends.  Guards against the
+    unbounded ratio q/pi running away (seen as a sudden collapse late in training without it).
+    None: fixed epochs only, the plain penalty form of eq. (8)."""
+    e_minibatch: int = 32
+    """E-step minibatch size."""
+    e_lr: float = 3e-3
+    """Adam learning rate of q_phi."""
+    m_epochs: int = 4
+    """Minibatch epochs of the M-step per round, over the M-step buffer."""
+    m_minibatch: int = 64
+    """M-step minibatch size."""
+    m_lr: float = 3e-3
+    """Adam learning rate of pi_theta."""
+    m_buffer_size: int = 256
+    """(image, z) pairs of the most recent iterations used by the M-step.  Eq. (9) needs no
+    actions or rewards, so q_phi can supervise pi_theta on earlier scenes too; batch_size
+    gives the paper's current-batch-only M-step."""
+    value_epochs: int = 20
+    """Minibatch epochs of the value regression V(z) -> r per iteration."""
+    value_minibatch: int = 32
+    """Value-function minibatch size."""
+    value_lr: float = 3e-3
+    """Adam learning rate of V."""
+    hidden_sizes: tuple = (64, 64)
+    """Hidden layers of q_phi and V (tanh MLPs on normalised z)."""
+    cnn_channels: tuple = (8, 16, 16)
+    """Channels of pi_theta's three conv layers."""
+    cnn_hidden_sizes: tuple = (64,)
+    """Hidden layers of pi_theta's MLP after the conv features."""
+    image_size: int = 64
+    """Images are area-downscaled to image_size x image_size before pi_theta (0: as given)."""
+    reward_target: float = 0.5
+    """Mean batch reward whose first crossing defines 'episodes to target'."""
+    keep_checkpoints: int = 3
+    """Checkpoints kept in the run folder (the newest; 0 keeps all)."""
+
+    def __post_init__(self) -> None:
+        self.hidden_sizes = tuple(int(h) for h in self.hidden_sizes)
+        self.cnn_channels = tuple(int(c) for c in self.cnn_channels)
+        self.cnn_hidden_sizes = tuple(int(h) for h in self.cnn_hidden_sizes)
+        if self.method not in METHODS:
+            raise ValueError(f'unknown method {self.method!r}; expected one of {METHODS}')
+        if self.prior not in contracts.PRIORS:
+            raise ValueError(f'unknown prior {self.prior!r}; expected one of {contracts.PRIORS}')
+        if self.action_squash not in SQUASHES:
+            raise ValueError(f'unknown action_squash {self.action_squash!r}')
+        if self.kl_reference not in (KL_REFERENCE_SAMPLING, KL_REFERENCE_CURRENT):
+            raise ValueError(f'unknown kl_reference {self.kl_reference!r}')
+        for name in ('iterations', 'batch_size', 'inner_rounds', 'e_epochs', 'e_minibatch',
+                     'm_epochs', 'm_minibatch', 'm_buffer_size', 'value_epochs',
+                     'value_minibatch'):
+            if getattr(self, name) < 1:
+                raise ValueError(f'{name} must be >= 1; got {getattr(self, name)}')
+        if self.method == METHOD_LATENT and self.latent_dim < 1:
+            raise ValueError(f'latent_dim must be >= 1; got {self.latent_dim}')
+        if not 0.0 < self.min_std <= self.max_std:
+            raise ValueError(f'need 0 < min_std <= max_std; got {self.min_std}, {self.max_std}')
+        if self.init_std is not None and not self.min_std <= self.init_std <= self.max_std:
+            raise ValueError(f'init_std {self.init_std} outside [min_std, max_std]')
+        if self.e_kl_limit is not None and self.e_kl_limit <= 0.0:
+            raise ValueError(f'e_kl_limit must be > 0 or None; got {self.e_kl_limit}')
+        if self.kl_coef < 0.0:
+            raise ValueError(f'kl_coef must be >= 0; got {self.kl_coef}')
+        if self.image_size < 0 or 0 < self.image_size < 16:
+            raise ValueError(f'image_size must be 0 or >= 16; got {self.image_size}')
+        if self.m_buffer_size < self.batch_size:
+            raise ValueError('m_buffer_size must be >= batch_size')
+
+    @property
+    def resolved_init_std(self) -> float:
+        if self.init_std is not None:
+            return float(self.init_std)
+        return 1.0 if self.method == METHOD_LATENT else 0.5
+
+    def to_dict(self) -> dict[str, Any]:
+        d = dataclasses.asdict(self)
+        for k in ('hidden_sizes', 'cnn_channels', 'cnn_hidden_sizes'):
+            d[k] = list(d[k])
+        return d
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> 'EMConfig':
+        known = {f.name for f in dataclasses.fields(cls)}
+        unknown = set(d) - known
+        if unknown:
+            raise ValueError(f'unknown EMConfig fields: {sorted(unknown)}')
+        return cls(**d)
+
+
+@dataclass
+class IterationLog:
+    """Per-iteration figures (one line of log.jsonl; what the node sends as feedback)."""
+
+    iteration: int
+    episodes: int  # cumulative episodes after this iteration
+    batch_size: int
+    mean_reward: float
+    max_reward: float
+    min_reward: float
+    success_rate: float
+    advantage_std: float  # std of r - V(z) before normalisation
+    kl_q_pi_start: float  # KL(q_phi || pi_theta) on the batch before the E-step
+    kl_e_step: float  # KL(q_phi || pi_theta_sampling) after the E-step (trust region used)
+    kl_m_step: float  # KL(q_phi || pi_theta) on the batch after the M-step (eq. 9 residual)
+    e_loss: float  # eq. (8) loss (negated objective) on the full batch after the E-step
+    e_surrogate: float  # E[q/pi A] after the E-step
+    ratio_max: float  # max importance ratio q/pi after the E-step
+    e_epochs_done: int  # E-step epochs accepted (< e_epochs when the trust region stopped it)
+    m_loss: float  # mean eq. (9) KL over the M-step buffer after the M-step
+    value_loss: float  # MSE of V on the batch after its update
+    pi_std: float  # mean std of pi_theta after the M-step
+    q_std: float  # mean std of q_phi after the E-step
+    wall_s: float  # compute time of the iteration (not deterministic)
+
+    def as_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+
+@dataclass
+class EpisodeBatch:
+    """Per-episode data of one iteration (the node publishes one Episode message per row)."""
+
+    iteration: int
+    first_index: int  # index of row 0 within the iteration (always 0: one batch per iteration)
+    episodes_before: int  # cumulative episodes before this batch
+    scene_seeds: np.ndarray  # (N,) uint64
+    images: np.ndarray  # (N, H, W, 3) uint8, as returned by the environment
+    task_states: np.ndarray  # (N, 3) z_i
+    latent_actions: np.ndarray  # (N, Na) alpha_i = squash(u_i); (N, 0) for the baseline
+    trajectories: np.ndarray  # (N, 7, 79) float32
+    end_states: np.ndarray  # (N, 6)
+    rewards: np.ndarray  # (N,)
+    success: np.ndarray  # (N,) bool
+
+    def __len__(self) -> int:
+        return int(self.rewards.shape[0])
+
+
+def derive_seed_sequence(seed: int, stream: int, index: int) -> np.random.SeedSequence:
+    return np.random.SeedSequence([int(seed), int(stream), int(index)])
+
+
+def scene_seeds(seed: int, iteration: int, n: int) -> np.ndarray:
+    """The N scene seeds (uint64) of one training iteration."""
+    return derive_seed_sequence(seed, STREAM_SCENES, iteration).generate_state(n, np.uint64)
+
+
+def evaluation_seeds(seed: int, n: int, index: int = 0) -> np.ndarray:
+    """Scene seeds for evaluation, from a stream disjoint from the training scenes."""
+    return derive_seed_sequence(seed, STREAM_EVALUATION, index).generate_state(n, np.uint64)
+
+
+def _torch_generator(seed: int, stream: int, iteration: int) -> torch.Generator:
+    state = derive_seed_sequence(seed, stream, iteration).generate_state(1, np.uint32)[0]
+    return torch.Generator().manual_seed(int(state))
+
+
+def _minibatches(n: int, size: int, generator: torch.Generator):
+    perm = torch.randperm(n, generator=generator)
+    for start in range(0, n, size):
+        yield perm[start:start + size]
+
+
+# --- losses (eqs. 8, 9) ---------------------------------------------------------------------
+
+def e_step_loss(q_mean: torch.Tensor, q_log_std: torch.Tensor, actions: torch.Tensor,
+                logp_old: torch.Tensor, advantages: torch.Tensor, pi_mean: torch.Tensor,
+                pi_log_std: torch.Tensor, kl_coef: float = 1.0
+                ) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+    """Negated eq. (8): -mean_i[q(u_i|z_i) / pi(u_i|s_i) A_i - kl_coef KL(q(.|z_i) || pi(.|s_i))].
+
+    ``logp_old`` = log pi(u_i | s_i) of the policy that sampled u_i; ``pi_mean``/``pi_log_std``
+    parametrise the pi of the KL term (both held constant).
+    """
+    logq = diag_gaussian_log_prob(actions, q_mean, q_log_std)
+    ratio = torch.exp((logq - logp_old).clamp(max=_LOG_RATIO_MAX))
+    surrogate = (ratio * advantages).mean()
+    kl = diag_gaussian_kl(q_mean, q_log_std, pi_mean, pi_log_std).mean()
+    loss = -(surrogate - kl_coef * kl)
+    return loss, {'surrogate': surrogate.detach(), 'kl': kl.detach(),
+                  'ratio_max': ratio.detach().max()}
+
+
+def m_step_loss(q_mean: torch.Tensor, q_log_std: torch.Tensor, pi_mean: torch.Tensor,
+                pi_log_std: torch.Tensor) -> torch.Tensor:
+    """Eq. (9): mean_i KL(q_phi(.|z_i) || pi_theta(.|s_i)), q held constant."""
+    return diag_gaussian_kl(q_mean.detach(), q_log_std.detach(), pi_mean, pi_log_std).mean()
+
+
+def value_loss(predicted: torch.Tensor, rewards: torch.Tensor) -> torch.Tensor:
+    """Mean squared error of V(z) against the observed terminal rewards."""
+    return F.mse_loss(predicted, rewards)
+
+
+# --- steps ----------------------------------------------------------------------------------
+
+def e_step(q: VariationalPolicy, optimizer: torch.optim.Optimizer, z: torch.Tensor,
+           actions: torch.Tensor, logp_old: torch.Tensor, advantages: torch.Tensor,
+           pi_mean: torch.Tensor, pi_log_std: torch.Tensor, config: EMConfig,
+           generator: torch.Generator) -> dict[str, float]:
+    """Update q_phi by ``config.e_epochs`` minibatch epochs of Adam on eq. (8)."""
+    n = z.shape[0]
+
+    def full_batch():
+        with torch.no_grad():
+            qm, qs = q(z)
+            loss, info = e_step_loss(qm, qs, actions, logp_old, advantages, pi_mean,
+                                     pi_log_std, config.kl_coef)
+        return float(loss), info, qs
+
+    epochs = 0
+    for _ in range(config.e_epochs):
+        if config.e_kl_limit is not None:
+            saved = (copy.deepcopy(q.state_dict()), copy.deepcopy(optimizer.state_dict()))
+        for idx in _minibatches(n, config.e_minibatch, generator):
+            qm, qs = q(z[idx])
+            loss, _ = e_step_loss(qm, qs, actions[idx], logp_old[idx], advantages[idx],
+                                  pi_mean[idx], pi_log_std[idx], config.kl_coef)
+            optimizer.zero_grad()
+            loss.backward()
+            optimizer.step()
+        if config.e_kl_limit is not None:
+            _, info_now, _ = full_batch()
+            if not float(info_now['kl']) <= config.e_kl_limit:
+                q.load_state_dict(saved[0])
+                optimizer.load_state_dict(saved[1])
+                break
+        epochs += 1
+    loss, info, qs = full_batch()
+    return {'e_loss': loss, 'e_surrogate': float(info['surrogate']),
+            'kl_e_step': float(info['kl']), 'ratio_max': float(info['ratio_max']),
+            'q_std': float(qs.exp().mean()), 'e_epochs_done': epochs}
+
+
+def m_step(pi: ImagePolicy, optimizer: torch.optim.Optimizer, images: torch.Tensor,
+           q_mean: torch.Tensor, q_log_std: torch.Tensor, config: EMConfig,
+           generator: torch.Generator) -> dict[str, float]:
+    """Update pi_theta by ``config.m_epochs`` minibatch epochs of Adam on eq. (9)."""
+    n = images.shape[0]
+    total, count = 0.0, 0
+    for _ in range(config.m_epochs):
+        total, count = 0.0, 0
+        for idx in _minibatches(n, config.m_minibatch, generator):
+            pm, ps = pi(images[idx])
+            loss = m_step_loss(q_mean[idx], q_log_std[idx], pm, ps)
+            optimizer.zero_grad()
+            loss.backward()
+            optimizer.step()
+            total += float(loss.detach()) * len(idx)
+            count += len(idx)
+    return {'m_loss': total / max(count, 1)}
+
+
+def value_update(value: ValueFunction, optimizer: torch.optim.Optimizer, z: torch.Tensor,
+                 rewards: torch.Tensor, config: EMConfig,
+                 generator: torch.Generator) -> dict[str, float]:
+    """Regress V(z) on the batch's rewards (Algorithm 1, last line)."""
+    n = z.shape[0]
+    for _ in range(config.value_epochs):
+        for idx in _minibatches(n, config.value_minibatch, generator):
+            loss = value_loss(value(z[idx]), rewards[idx])
+            optimizer.zero_grad()
+            loss.backward()
+            optimizer.step()
+    with torch.no_grad():
+        return {'value_loss': float(value_loss(value(z), rewards))}
+
+
+def downscale_images(images: np.ndarray, size: int) -> torch.Tensor:
+    """uint8 (N, H, W, 3) -> uint8 tensor (N, size, size, 3) by area averaging (0: unchanged)."""
+    t = torch.from_numpy(np.ascontiguousarray(images))
+    if size == 0 or (t.shape[1] == size and t.shape[2] == size):
+        return t
+    x = t.permute(0, 3, 1, 2).to(torch.float32)
+    x = F.interpolate(x, size=(size, size), mode='area')
+    return x.round().clamp(0, 255).to(torch.uint8).permute(0, 2, 3, 1).contiguous()
+
+
+def make_action_space(config: EMConfig):
+    if config.method == METHOD_TRAJECTORY_SPACE:
+        return TrajectoryActionSpace()
+    return LatentActionSpace(config.latent_dim, config.prior, config.action_squash)
+
+
+class EMTrainer:
+    """Algorithm 1 over an :class:`Environment`; state is saved/restored with state_dict()."""
+
+    CHECKPOINT_FORMAT = 1
+
+    def __init__(self, env: Environment, config: EMConfig) -> None:
+        self.env = env
+        self.config = config
+        self.action_space = make_action_space(config)
+        if config.method == METHOD_LATENT:
+            resolve_squash(config.prior, config.action_squash)
+        dim = self.action_space.dim
+        log_std = float(np.log(config.resolved_init_std))
+        bounds = dict(min_log_std=float(np.log(config.min_std)),
+                      max_log_std=float(np.log(config.max_std)))
+        with torch.random.fork_rng(devices=[]):
+            torch.manual_seed(config.seed)
+            self.pi = ImagePolicy(dim, config.cnn_channels, config.cnn_hidden_sizes,
+                                  init_log_std=log_std, **bounds)
+            self.q = VariationalPolicy(dim, config.hidden_sizes, init_log_std=log_std, **bounds)
+            self.value = ValueFunction(config.hidden_sizes)
+        self.opt_pi = torch.optim.Adam(self.pi.parameters(), lr=config.m_lr)
+        self.opt_q = torch.optim.Adam(self.q.parameters(), lr=config.e_lr)
+        self.opt_value = torch.optim.Adam(self.value.parameters(), lr=config.value_lr)
+        self.iteration = 0  # iterations completed = index of the next one
+        self.episodes = 0
+        self.logs: list[IterationLog] = []
+        self._buffer_images: Optional[torch.Tensor] = None
+        self._buffer_z: Optional[torch.Tensor] = None
+
+    # --- one iteration ----------------------------------------------------------------------
+    def run_iteration(self, on_episodes: Optional[Callable[[EpisodeBatch], None]] = None
+                      ) -> IterationLog:
+        cfg, it = self.config, self.iteration
+        t0 = time.perf_counter()
+        n = cfg.batch_size
+        seeds = scene_seeds(cfg.seed, it, n)
+        images_raw, z_np = check_reset_output(*self.env.reset(seeds, True), n, True)
+        images = downscale_images(images_raw, cfg.image_size)
+        z = torch.from_numpy(z_np).to(torch.float32)
+
+        # Sample from pi_theta (Section 4.1: never from q_phi).
+        with torch.no_grad():
+            pi_mean, pi_log_std = self.pi(images)
+        rng = np.random.default_rng(derive_seed_sequence(cfg.seed, STREAM_ACTIONS, it))
+        eps = torch.from_numpy(rng.standard_normal((n, self.action_space.dim)).astype(np.float32))
+        u = pi_mean + pi_log_std.exp() * eps
+        logp_old = diag_gaussian_log_prob(u, pi_mean, pi_log_std)
+        alpha, traj = self.action_space.to_trajectories(u.numpy(), self.env.generate)
+        end, rewards_np, success_np = check_execute_output(
+            *self.env.execute(traj, z_np), n)
+        if on_episodes is not None:
+            on_episodes(EpisodeBatch(it, 0, self.episodes, seeds, images_raw, z_np, alpha, traj,
+                                     end, rewards_np, success_np))
+        rewards = torch.from_numpy(rewards_np).to(torch.float32)
+
+        with torch.no_grad():
+            adv = rewards - self.value(z)
+            adv_std = float(adv.std()) if n > 1 else 0.0
+            if cfg.normalize_advantages:
+                adv = (adv - adv.mean()) / (adv.std() + 1e-8) if n > 1 else adv * 0.0
+            qm, qs = self.q(z)
+            kl_start = float(diag_gaussian_kl(qm, qs, pi_mean, pi_log_std).mean())
+
+        self._push_buffer(images, z)
+        gen = _torch_generator(cfg.seed, STREAM_MINIBATCH, it)
+        kl_mean, kl_log_std = pi_mean, pi_log_std
+        for round_ in range(cfg.inner_rounds):
+            if round_ > 0 and cfg.kl_reference == KL_REFERENCE_CURRENT:
+                with torch.no_grad():
+                    kl_mean, kl_log_std = self.pi(images)
+            e_info = e_step(self.q, self.opt_q, z, u, logp_old, adv, kl_mean, kl_log_std, cfg,
+                            gen)
+            with torch.no_grad():
+                target_mean, target_log_std = self.q(self._buffer_z)
+            m_info = m_step(self.pi, self.opt_pi, self._buffer_images, target_mean,
+                            target_log_std, cfg, gen)
+        v_info = value_update(self.value, self.opt_value, z, rewards, cfg, gen)
+        with torch.no_grad():
+            pm, ps = self.pi(images)
+            qm, qs = self.q(z)
+            kl_m = float(diag_gaussian_kl(qm, qs, pm, ps).mean())
+        self.iteration += 1
+        self.episodes += n
+        log = IterationLog(
+            iteration=it, episodes=self.episodes, batch_size=n,
+            mean_reward=float(rewards_np.mean()), max_reward=float(rewards_np.max()),
+            min_reward=float(rewards_np.min()), success_rate=float(success_np.mean()),
+            advantage_std=adv_std, kl_q_pi_start=kl_start, kl_e_step=e_info['kl_e_step'],
+            kl_m_step=kl_m, e_loss=e_info['e_loss'], e_surrogate=e_info['e_surrogate'],
+            ratio_max=e_info['ratio_max'], e_epochs_done=e_info['e_epochs_done'],
+            m_loss=m_info['m_loss'],
+            value_loss=v_info['value_loss'], pi_std=float(ps.exp().mean()),
+            q_std=e_info['q_std'], wall_s=time.perf_counter() - t0)
+        self.logs.append(log)
+        logger.info('iteration %d: episodes %d, mean reward %.4f, success %.3f, KL(q||pi) '
+                    'E %.4f M %.4f', it, self.episodes, log.mean_reward, log.success_rate,
+                    log.kl_e_step, log.kl_m_step)
+        return log
+
+    def _push_buffer(self, images: torch.Tensor, z: torch.Tensor) -> None:
+        if self._buffer_images is None:
+            self._buffer_images, self._buffer_z = images, z
+        else:
+            if self._buffer_images.shape[1:] != images.shape[1:]:
+                raise ValueError(f'image size changed during the run: '
+                                 f'{tuple(self._buffer_images.shape[1:])} -> '
+                                 f'{tuple(images.shape[1:])}')
+            self._buffer_images = torch.cat([self._buffer_images, images])
+            self._buffer_z = torch.cat([self._buffer_z, z])
+        keep = self.config.m_buffer_size
+        self._buffer_images = self._buffer_images[-keep:].contiguous()
+        self._buffer_z = self._buffer_z[-keep:].contiguous()
+
+    def train(self, iterations: Optional[int] = None,
+              on_iteration: Optional[Callable[[IterationLog], None]] = None,
+              should_stop: Optional[Callable[[], bool]] = None,
+              on_episodes: Optional[Callable[[EpisodeBatch], None]] = None
+              ) -> list[IterationLog]:
+        """Run until ``iterations`` (default config.iterations) are completed in total.
+
+        ``should_stop`` is polled before each iteration (e.g. an action's cancel request).
+        Returns the logs of the iterations run by this call.  No persistence: see
+        :func:`em_trainer.runs.run_training`.
+        """
+        target = self.config.iterations if iterations is None else int(iterations)
+        done = []
+        while self.iteration < target:
+            if should_stop is not None and should_stop():
+                break
+            log = self.run_iteration(on_episodes)
+            done.append(log)
+            if on_iteration is not None:
+                on_iteration(log)
+        return done
+
+    # --- acting and evaluation ----------------------------------------------------------------
+    def act(self, images: Optional[np.ndarray] = None, task_states: Optional[np.ndarray] = None,
+            deterministic: bool = True, rng: Optional[np.random.Generator] = None
+            ) -> tuple[np.ndarray, np.ndarray]:
+        """Actions from pi_theta (images given) or q_phi (task states given).
+
+        Returns ``(alpha (N, Na) -- (N, 0) for the baseline, trajectories (N, 7, 79))``.
+        """
+        if (images is None) == (task_states is None):
+            raise ValueError('give exactly one of images (pi_theta) or task_states (q_phi)')
+        with torch.no_grad():
+            if images is not None:
+                mean, log_std = self.pi(downscale_images(images, self.config.image_size))
+            else:
+                mean, log_std = self.q(torch.as_tensor(task_states, dtype=torch.float32))
+        u = mean.numpy()
+        if not deterministic:
+            if rng is None:
+                raise ValueError('stochastic actions need an explicit rng')
+            u = u + np.exp(log_std.numpy()) * rng.standard_normal(u.shape).astype(np.float32)
+        return self.action_space.to_trajectories(u, self.env.generate)
+
+    def evaluate(self, seeds: np.ndarray, policy: str = 'image',
+                 deterministic: bool = True, rng: Optional[np.random.Generator] = None
+                 ) -> dict[str, Any]:
+        """Mean reward / success of pi_theta from images ('image') or q_phi from z ('variational')
+        on the scenes of ``seeds`` (use :func:`evaluation_seeds` for held-out scenes)."""
+        if policy not in ('image', 'variational'):
+            raise ValueError(f"policy must be 'image' or 'variational'; got {policy!r}")
+        seeds = np.asarray(seeds, dtype=np.uint64)
+        render = policy == 'image'
+        images, z = check_reset_output(*self.env.reset(seeds, render), len(seeds), render)
+        if render:
+            _, traj = self.act(images=images, deterministic=deterministic, rng=rng)
+        else:
+            _, traj = self.act(task_states=z, deterministic=deterministic, rng=rng)
+        _, rewards, success = check_execute_output(*self.env.execute(traj, z), len(seeds))
+        return {'mean_reward': float(rewards.mean()), 'success_rate': float(success.mean()),
+                'rewards': rewards}
+
+    # --- persistence ------------------------------------------------------------------------
+    def state_dict(self) -> dict[str, Any]:
+        """Everything needed to continue the run exactly (loads with weights_only=True)."""
+        empty = torch.zeros(0)
+        return {
+            'format': self.CHECKPOINT_FORMAT,
+            'config': self.config.to_dict(),
+            'iteration': self.iteration,
+            'episodes': self.episodes,
+            'pi': self.pi.state_dict(), 'q': self.q.state_dict(),
+            'value': self.value.state_dict(),
+            'opt_pi': self.opt_pi.state_dict(), 'opt_q': self.opt_q.state_dict(),
+            'opt_value': self.opt_value.state_dict(),
+            'buffer_images': empty if self._buffer_images is None else self._buffer_images,
+            'buffer_z': empty if self._buffer_z is None else self._buffer_z,
+            'logs': [log.as_dict() for log in self.logs],
+        }
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        if state.get('format') != self.CHECKPOINT_FORMAT:
+            raise ValueError(f"unsupported checkpoint format {state.get('format')!r}")
+        self.pi.load_state_dict(state['pi'])
+        self.q.load_state_dict(state['q'])
+        self.value.load_state_dict(state['value'])
+        self.opt_pi.load_state_dict(state['opt_pi'])
+        self.opt_q.load_state_dict(state['opt_q'])
+        self.opt_value.load_state_dict(state['opt_value'])
+        self.iteration = int(state['iteration'])
+        self.episodes = int(state['episodes'])
+        bi, bz = state['buffer_images'], state['buffer_z']
+        self._buffer_images = None if bi.numel() == 0 else bi
+        self._buffer_z = None if bz.numel() == 0 else bz
+        self.logs = [IterationLog(**d) for d in state['logs']]
+
+
+def episodes_to_target(logs: list[IterationLog], target: float) -> int:
+    """Cumulative episodes after the first iteration whose mean reward >= target; -1 if none."""
+    for log in logs:
+        if log.mean_reward >= target:
+            return log.episodes
+    return -1
+
+
+def summarize(logs: list[IterationLog], target: float) -> dict[str, Any]:
+    """The TrainPolicy result fields from a run's logs."""
+    means = [log.mean_reward for log in logs]
+    return {
+        'max_average_reward': max(means) if means else float('nan'),
+        'mean_rewards': means,
+        'success_rates': [log.success_rate for log in logs],
+        'episodes': [log.episodes for log in logs],
+        'episodes_to_target': episodes_to_target(logs, target),
+        'iterations_completed': len(logs),
+    }
+
+
+__all__ = ['EMConfig', 'EMTrainer', 'EpisodeBatch', 'IterationLog', 'e_step', 'e_step_loss',
+           'episodes_to_target', 'evaluation_seeds', 'm_step', 'm_step_loss', 'scene_seeds',
+           'summarize', 'value_loss', 'value_update']

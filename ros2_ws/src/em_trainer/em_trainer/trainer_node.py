@@ -1,0 +1,247 @@
+"""em_trainer node: trains one policy per TrainPolicy goal over the graph (Algorithm 1).
+
+The EM core (em_trainer.runs.run_training) talks to the world through an Environment; this node's
+:class:`RosEnvironment` implements it with the simulator's ``reset_scenes`` and
+``execute_trajectories`` and the generator's ``generate_trajectories`` services, one request per
+batch.  Every episode is published reliably on ``episodes`` (latent_policy_msgs/Episode), so a bag
+of a run holds the whole learning curve; feedback comes once per iteration.
+
+Bad goals get STATUS_INVALID_GOAL and the reason; cancel stops at the next iteration boundary
+with the checkpoint on disk (the run resumes from its folder); a peer that stops answering gives
+STATUS_PEER_UNAVAILABLE with the service's name, not a hang.
+"""
+from __future__ import annotations
+
+import threading
+import time
+
+import numpy as np
+from rclpy.action import ActionServer, CancelResponse, GoalResponse
+from rclpy.callback_groups import ReentrantCallbackGroup
+from rclpy.node import Node
+from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+from em_trainer.cli import make_config
+from latent_policy_common import contracts
+from latent_policy_common import conversions as cv
+from latent_policy_common.node_runtime import (
+    PeerUnavailableError,
+    ServiceCaller,
+    declare,
+    run_node,
+)
+from latent_policy_msgs.action import TrainPolicy
+from latent_policy_msgs.msg import Episode
+from latent_policy_msgs.srv import (
+    ExecuteTrajectories,
+    GenerateTrajectories,
+    ResetScenes,
+    SelectModel,
+)
+
+EPISODE_QOS = QoSProfile(depth=5000, history=HistoryPolicy.KEEP_LAST,
+                         reliability=ReliabilityPolicy.RELIABLE)
+
+
+class PeerError(RuntimeError):
+    """A peer answered with an error status."""
+
+
+class RosEnvironment:
+    """em_trainer.environment.Environment over the graph's services."""
+
+    def __init__(self, node: 'EMTrainerNode', model_id: str):
+        self.node, self.model_id = node, model_id
+
+    def reset(self, seeds, render):
+        req = ResetScenes.Request(seeds=[int(s) for s in np.asarray(seeds).reshape(-1)],
+                                  render=bool(render))
+        resp = self.node.reset_srv(req)
+        if resp.status != ResetScenes.Response.STATUS_OK:
+            raise PeerError(f'reset_scenes: {resp.message}')
+        n = len(req.seeds)
+        z = cv.from_float_field(resp.task_states, np.float64).reshape(n, 3)
+        images = (cv.images_from_flat(resp.images, n, resp.image_height, resp.image_width)
+                  if render else None)
+        return images, z
+
+    def generate(self, latents):
+        z = np.ascontiguousarray(latents, np.float32)
+        resp = self.node.generate_srv(GenerateTrajectories.Request(
+            model_id=self.model_id, num_latents=z.shape[0], latent_dim=z.shape[1],
+            latents=cv.to_float32_list(z)))
+        if resp.status != GenerateTrajectories.Response.STATUS_OK:
+            raise PeerError(f'generate_trajectories: {resp.message}')
+        return cv.trajectories_from_flat(resp.trajectories, resp.num_trajectories,
+                                         resp.num_joints, resp.num_steps)
+
+    def execute(self, trajectories, task_states):
+        t = np.ascontiguousarray(trajectories, np.float32)
+        n = t.shape[0]
+        resp = self.node.execute_srv(ExecuteTrajectories.Request(
+            num_trajectories=n, num_joints=contracts.NUM_JOINTS, num_steps=contracts.NUM_STEPS,
+            trajectories=cv.to_float32_list(t),
+            task_states=cv.to_float64_list(np.asarray(task_states, np.float64))))
+        if resp.status != ExecuteTrajectories.Response.STATUS_OK:
+            raise PeerError(f'execute_trajectories: {resp.message}')
+        return (cv.from_float_field(resp.end_states, np.float64).reshape(n, 6),
+                cv.from_float_field(resp.rewards, np.float64).copy(),
+                np.asarray(resp.success, dtype=bool))
+
+
+def episode_messages(batch, run_id: str, model_id: str, seed: int, stamp, with_images: bool):
+    """One Episode message per row of an em_trainer.em.EpisodeBatch."""
+    for i in range(len(batch)):
+        ep = Episode()
+        ep.header.stamp = stamp
+        ep.run_id, ep.model_id, ep.seed = run_id, model_id, int(seed)
+        ep.iteration, ep.index = int(batch.iteration), int(batch.first_index + i)
+        ep.episodes_so_far = int(batch.episodes_before + i + 1)
+        ep.scene_seed = int(batch.scene_seeds[i])
+        if with_images and batch.images is not None:
+            cv.image_to_msg(batch.images[i], stamp, msg=ep.observation)
+        ep.task_state = cv.array_to_pose2d(batch.task_states[i])
+        ep.latent_action = cv.to_float32_list(batch.latent_actions[i])
+        cv.tensor_to_msg(batch.trajectories[i], ep.trajectory)
+        ep.end_state = [float(v) for v in batch.end_states[i]]
+        ep.reward, ep.success = float(batch.rewards[i]), bool(batch.success[i])
+        yield ep
+
+
+class EMTrainerNode(Node):
+
+    def __init__(self):
+        super().__init__('em_trainer')
+        timeout = float(declare(self, 'peer_timeout', 60.0,
+                                'Seconds to wait for the simulator or generator'))
+        self.with_images = bool(declare(self, 'publish_images', True,
+                                        'Put each observation image into its Episode'))
+        threads = int(declare(self, 'threads', 1, 'Torch CPU threads', read_only=True))
+        self.device = declare(self, 'device', 'cpu', 'Torch device (reserved)', read_only=True)
+        import torch
+        torch.set_num_threads(max(1, threads))
+        self.reset_srv = ServiceCaller(self, ResetScenes, 'reset_scenes', timeout)
+        self.execute_srv = ServiceCaller(self, ExecuteTrajectories, 'execute_trajectories',
+                                         timeout)
+        self.generate_srv = ServiceCaller(self, GenerateTrajectories, 'generate_trajectories',
+                                          timeout)
+        self.select_srv = ServiceCaller(self, SelectModel, 'select_model', timeout)
+        self.episode_pub = self.create_publisher(Episode, 'episodes', EPISODE_QOS)
+        self._busy = threading.Lock()
+        self.server = ActionServer(self, TrainPolicy, 'train_policy', self.execute,
+                                   goal_callback=self.on_goal,
+                                   cancel_callback=lambda _g: CancelResponse.ACCEPT,
+                                   callback_group=ReentrantCallbackGroup())
+        self.get_logger().info('em_trainer ready')
+
+    def on_goal(self, goal) -> GoalResponse:
+        if self._busy.locked():
+            self.get_logger().warning('rejecting goal: a training run is in progress')
+            return GoalResponse.REJECT
+        return GoalResponse.ACCEPT
+
+    def execute(self, goal_handle):
+        with self._busy:
+            return self._train(goal_handle)
+
+    def _train(self, goal_handle):
+        from em_trainer.runs import run_training
+        goal = goal_handle.request
+        R = TrainPolicy.Result
+        result = R()
+
+        def finish(status, message):
+            result.status, result.message = status, message
+            if status == R.STATUS_OK:
+                goal_handle.succeed()
+            elif status == R.STATUS_CANCELLED:
+                goal_handle.canceled()
+            else:
+                goal_handle.abort()
+            text = f'{goal.method or "latent"} {goal.model_id}/{goal.seed}: {message}'
+            # rclpy forbids one call site logging at two severities: two call sites.
+            if status == R.STATUS_OK:
+                self.get_logger().info(text)
+            else:
+                self.get_logger().error(text)
+            return result
+
+        method = goal.method or TrainPolicy.Goal.METHOD_LATENT
+        problems = []
+        if method not in (TrainPolicy.Goal.METHOD_LATENT,
+                          TrainPolicy.Goal.METHOD_TRAJECTORY_SPACE):
+            problems.append(f'unknown method {method!r}')
+        if goal.iterations < 1:
+            problems.append('iterations must be >= 1')
+        if goal.batch_size < 2:
+            problems.append('batch_size must be >= 2 (advantages need a batch)')
+        if not goal.output_dir:
+            problems.append('output_dir is required (checkpoints and the learning curve)')
+        if method == TrainPolicy.Goal.METHOD_LATENT and not goal.model_id:
+            problems.append('model_id is required for the latent EM')
+        if problems:
+            return finish(R.STATUS_INVALID_GOAL, '; '.join(problems))
+        latent_dim, prior, model_id = 3, contracts.PRIOR_NORMAL, ''
+        try:
+            if method == TrainPolicy.Goal.METHOD_LATENT:
+                sel = self.select_srv(SelectModel.Request(model_id=goal.model_id))
+                if sel.status != SelectModel.Response.STATUS_OK:
+                    return finish(R.STATUS_INVALID_GOAL, f'unknown model {goal.model_id!r}: '
+                                                         f'{sel.message}')
+                latent_dim, prior = int(sel.info.latent_dim), sel.info.prior
+                model_id = sel.info.model_id
+            config = make_config(method, int(goal.seed), int(goal.iterations),
+                                 int(goal.batch_size), float(goal.reward_target),
+                                 latent_dim, prior)
+        except PeerUnavailableError as e:
+            return finish(R.STATUS_PEER_UNAVAILABLE, str(e))
+        except ValueError as e:
+            return finish(R.STATUS_INVALID_GOAL, str(e))
+        run_id = f'{model_id or "baseline"}/{goal.seed}'
+        env = RosEnvironment(self, model_id)
+        t0 = time.monotonic()
+
+        def on_episodes(batch):
+            stamp = self.get_clock().now().to_msg()
+            for ep in episode_messages(batch, run_id, model_id, goal.seed, stamp,
+                                       self.with_images):
+                self.episode_pub.publish(ep)
+
+        def on_iteration(log):
+            goal_handle.publish_feedback(TrainPolicy.Feedback(
+                iteration=log.iteration + 1, iterations=int(goal.iterations),
+                episodes=int(log.episodes), mean_reward=float(log.mean_reward),
+                max_reward=float(log.max_reward), success_rate=float(log.success_rate)))
+
+        try:
+            res = run_training(env, config, goal.output_dir, on_iteration=on_iteration,
+                               on_episodes=on_episodes,
+                               should_stop=lambda: goal_handle.is_cancel_requested)
+        except PeerUnavailableError as e:
+            return finish(R.STATUS_PEER_UNAVAILABLE, f'{e} (the run resumes from '
+                                                     f'{goal.output_dir})')
+        except PeerError as e:
+            return finish(R.STATUS_INTERNAL_ERROR, str(e))
+        except ValueError as e:
+            return finish(R.STATUS_INVALID_GOAL, str(e))
+        result.max_average_reward = float(res['max_average_reward'])
+        result.mean_rewards = [float(v) for v in res['mean_rewards']]
+        result.success_rates = [float(v) for v in res['success_rates']]
+        result.episodes = [int(v) for v in res['episodes']]
+        result.episodes_to_target = int(res['episodes_to_target'])
+        result.output_dir = str(goal.output_dir)
+        if res.get('stopped'):
+            return finish(R.STATUS_CANCELLED, f'cancelled after iteration '
+                                              f'{res["iterations_completed"]}; checkpoint in '
+                                              f'{goal.output_dir}')
+        return finish(R.STATUS_OK, f'{res["iterations_completed"]} iterations in '
+                                   f'{time.monotonic() - t0:.1f} s, max average reward '
+                                   f'{result.max_average_reward:.3f}')
+
+
+def main(args=None) -> None:
+    run_node(EMTrainerNode, args=args)
+
+
+if __name__ == '__main__':
+    main()

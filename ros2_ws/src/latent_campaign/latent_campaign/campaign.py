@@ -1,0 +1,333 @@
+"""campaign: the whole study of the paper's Section 6 as a graph of node processes.
+
+Stages (each resumable; a finished stage is never redone, a finished item inside a stage is
+skipped when the stage is re-run):
+
+1. dataset     demonstration data set (``build_demonstrations``, the simulator core)
+2. models      the profile's generative models (``train_generative_model``, 2 jobs at a time)
+3. evaluation  every model scored by the ``evaluator`` node over the graph (DiP/DiR, L3,
+               precision/recall); bag ``bags/evaluation_<k>``
+4. policies    EM policy training for every model x seed through the ``em_trainer`` node;
+               bag ``bags/policies_<k>`` (episodes, joint states, camera)
+5. baseline    the trajectory-space baseline on the same episode budget; bag ``bags/baseline_<k>``
+6. analysis    Pearson R with p-values and ARD per family and combined (Tables 3, 4, 6)
+7. report      markdown + CSV + PNG in ``report/``
+
+    campaign --profile quick --output runs/quick        (the README's main job)
+    campaign --profile paper --output runs/paper        (the paper's sizes; GPU when present)
+
+The campaign folder holds ``manifest.json`` (config, seeds, versions, stage status).
+"""
+from __future__ import annotations
+
+import argparse
+from concurrent.futures import ThreadPoolExecutor
+import logging
+import os
+from pathlib import Path
+import shutil
+import subprocess
+import sys
+import time
+import zlib
+
+from tqdm import tqdm
+
+from latent_campaign.manifest import DONE, Manifest
+from latent_campaign.processes import executable_path
+from latent_campaign.profiles import PROFILES, Profile
+from latent_policy_common.files import read_json, write_json
+
+log = logging.getLogger('campaign')
+
+STAGES = ('dataset', 'models', 'evaluation', 'policies', 'baseline', 'analysis', 'report')
+EVAL_TOPICS = ('evaluation_samples', 'metrics', 'model_info')
+POLICY_TOPICS = ('episodes', 'joint_states', 'camera/image_raw', 'camera/camera_info',
+                 'model_info')
+
+
+class StageError(RuntimeError):
+    pass
+
+
+class Campaign:
+    def __init__(self, profile: Profile, folder: Path, jobs: int = 2, device: str = 'auto'):
+        self.profile, self.folder, self.jobs, self.device = profile, folder, jobs, device
+        self.folder.mkdir(parents=True, exist_ok=True)
+        self.manifest = Manifest.open(folder, profile, list(STAGES))
+        self.name = ''.join(c if c.isalnum() else '_' for c in folder.resolve().name)
+        self.domain_id = int(os.environ.get('LP_CAMPAIGN_DOMAIN_ID',
+                                            1 + zlib.crc32(str(folder.resolve()).encode()) % 200))
+        self.logs = folder / 'logs'
+        self.logs.mkdir(exist_ok=True)
+        self._graph = None
+
+    # --- paths -------------------------------------------------------------------------------
+    @property
+    def dataset(self) -> Path:
+        return self.folder / 'dataset'
+
+    @property
+    def models_dir(self) -> Path:
+        return self.folder / 'models'
+
+    def metrics_path(self, model_id: str) -> Path:
+        return self.folder / 'metrics' / f'{model_id}.json'
+
+    def policy_dir(self, model_id: str, seed: int) -> Path:
+        return self.folder / 'policies' / model_id / str(seed)
+
+    def new_bag(self, stage: str) -> Path:
+        """A fresh bag per attempt: a killed attempt's bag stays as it was left."""
+        bags = self.folder / 'bags'
+        bags.mkdir(exist_ok=True)
+        k = 0
+        while (bags / f'{stage}_{k}').exists():
+            k += 1
+        return bags / f'{stage}_{k}'
+
+    # --- running -----------------------------------------------------------------------------
+    def run(self, only: list[str] | None = None) -> int:
+        todo = [s for s in STAGES if (only is None or s in only)]
+        overall = tqdm(total=len(todo), desc='campaign', position=0, unit='stage',
+                       bar_format='{l_bar}{bar}| {n_fmt}/{total_fmt} stages [{elapsed}]')
+        try:
+            for stage in todo:
+                if self.manifest.status(stage) == DONE:
+                    overall.write(f'[campaign] {stage}: done already (skipped)')
+                    overall.update()
+                    continue
+                overall.set_postfix_str(stage)
+                self.manifest.start(stage)
+                t0 = time.monotonic()
+                try:
+                    info = getattr(self, f'stage_{stage}')() or {}
+                except (StageError, RuntimeError, TimeoutError, OSError, ValueError) as e:
+                    self.manifest.fail(stage, time.monotonic() - t0, f'{type(e).__name__}: {e}')
+                    overall.write(f'[campaign] stage {stage} FAILED: {e}\n'
+                                  f'[campaign] finished stages are kept; re-run the same '
+                                  f'command to resume at {stage} (logs in {self.logs})')
+                    return 1
+                self.manifest.finish(stage, time.monotonic() - t0, **info)
+                overall.write(f'[campaign] {stage}: done in {time.monotonic() - t0:.1f} s')
+                overall.update()
+        finally:
+            overall.close()
+            self.close_graph()
+        print(f'[campaign] all stages done; report: {self.folder / "report" / "report.md"}')
+        return 0
+
+    def run_cli(self, package: str, exe: str, args: list[str], log_name: str) -> None:
+        cmd = [str(executable_path(package, exe))] + args
+        with open(self.logs / f'{log_name}.log', 'ab') as out:
+            out.write(f'$ {" ".join(cmd)}\n'.encode())
+            out.flush()
+            rc = subprocess.call(cmd, stdout=out, stderr=subprocess.STDOUT,
+                                 stdin=subprocess.DEVNULL)
+        if rc != 0:
+            tail = (self.logs / f'{log_name}.log').read_text(errors='replace')[-1500:]
+            raise StageError(f'{exe} exited with {rc}:\n{tail}')
+
+    # --- the graph ---------------------------------------------------------------------------
+    def graph(self):
+        if self._graph is None:
+            from latent_campaign.graph import Graph
+            g = Graph(self.name, self.domain_id, self.logs)
+            p = self.profile
+            g.add('yumi_sim', 'yumi_sim_bridge', 'yumi_sim',
+                  {'execution_mode': p.execution_mode, 'seed': p.seed})
+            g.add('trajectory_generator', 'generative_models', 'trajectory_generator',
+                  {'models_dir': str(self.models_dir.resolve()), 'device': self.device})
+            g.add('evaluator', 'evaluator', 'evaluator', {})
+            g.add('em_trainer', 'em_trainer', 'em_trainer', {'device': self.device})
+            self._graph = g
+        return self._graph
+
+    def close_graph(self) -> None:
+        if self._graph is not None:
+            self._graph.close()
+            self._graph = None
+
+    def record(self, stage: str, topics):
+        g = self.graph()
+        bag = self.new_bag(stage)
+        g.add(f'recorder_{stage}', 'latent_campaign', 'bag_recorder',
+              {'bag_path': str(bag.resolve()), 'split_seconds': 2.0,
+               'topics': '[' + ','.join(topics) + ']'})
+        time.sleep(1.0)  # let the recorder discover the publishers before traffic starts
+        return bag
+
+    def stop_recording(self, stage: str) -> None:
+        if self._graph is not None:
+            self._graph.stop(f'recorder_{stage}')
+
+    # --- stages ------------------------------------------------------------------------------
+    def stage_dataset(self):
+        p = self.profile
+        if (self.dataset / 'metadata.json').is_file():
+            meta = read_json(self.dataset / 'metadata.json')
+            if meta.get('size') == p.dataset_size and meta.get('seed') == p.seed:
+                return {'size': meta['size']}
+            raise StageError(f'{self.dataset} holds another data set (size {meta.get("size")})')
+        with tqdm(total=1, desc='dataset', position=1, leave=False) as bar:
+            self.run_cli('yumi_sim_bridge', 'build_demonstrations',
+                         ['--output', str(self.dataset), '--size', str(p.dataset_size),
+                          '--seed', str(p.seed), '--no-progress'], 'dataset')
+            bar.update()
+        return {'size': p.dataset_size}
+
+    def stage_models(self):
+        p = self.profile
+        todo = [m for m in p.models if not (self.models_dir / m / 'spec.json').is_file()]
+        bar = tqdm(total=len(p.models), initial=len(p.models) - len(todo), desc='models',
+                   position=1, leave=False, unit='model')
+
+        def train(model_id: str) -> None:
+            epochs = p.vae_epochs if model_id.startswith('VAE') else p.gan_epochs
+            self.run_cli('generative_models', 'train_generative_model',
+                         ['--dataset', str(self.dataset), '--model', model_id,
+                          '--output', str(self.models_dir),
+                          '--profile', 'paper' if p.name == 'paper' else 'quick',
+                          '--epochs', str(epochs), '--seed', str(p.seed),
+                          '--device', self.device, '--threads', '1', '--no-progress'],
+                         f'train_{model_id}')
+            bar.update()
+
+        with ThreadPoolExecutor(max_workers=max(1, self.jobs)) as pool:
+            for f in [pool.submit(train, m) for m in todo]:
+                f.result()
+        bar.close()
+        return {'models': list(p.models)}
+
+    def stage_evaluation(self):
+        from rclpy.action import ActionClient
+
+        from latent_policy_msgs.action import EvaluateModel
+        p = self.profile
+        todo = [m for m in p.models if not self.metrics_path(m).is_file()]
+        if not todo:
+            return {'models': list(p.models)}
+        g = self.graph()
+        bag = self.record('evaluation', EVAL_TOPICS)
+        client = ActionClient(g.node, EvaluateModel, 'evaluate_model')
+        g.wait_for_action(client, 120.0)
+        bar = tqdm(total=len(p.models), initial=len(p.models) - len(todo), desc='evaluation',
+                   position=1, leave=False, unit='model')
+        for model_id in todo:
+            goal = EvaluateModel.Goal(
+                model_id=model_id, seed=p.seed, dataset_path=str(self.dataset.resolve()),
+                output_dir=str((self.folder / 'metrics').resolve()), gamma=p.gamma,
+                num_interventions=p.num_interventions,
+                samples_per_intervention=p.samples_per_intervention, resamples=p.resamples,
+                permutations=p.permutations, eta=p.eta, l3_anchors=p.l3_anchors,
+                l3_points=p.l3_points, l3_train=p.l3_train, l3_epsilon=p.l3_epsilon,
+                pr_samples=p.pr_samples, pr_k=p.pr_k)
+            bar.set_postfix_str(model_id)
+            res = g.run_action(client, goal, feedback=lambda f: bar.set_postfix_str(
+                f'{model_id} {f.stage} {f.progress:.0%}'))
+            if res.status != EvaluateModel.Result.STATUS_OK:
+                raise StageError(f'evaluation of {model_id} failed: {res.message}')
+            bar.update()
+        bar.close()
+        self.flush_and_stop('evaluation')
+        return {'models': list(p.models), 'bag': str(bag)}
+
+    def flush_and_stop(self, stage: str) -> None:
+        time.sleep(0.5)  # the last messages reach the recorder
+        self.stop_recording(stage)
+
+    def _train_policies(self, stage: str, runs: list[tuple[str, str, int]]):
+        from rclpy.action import ActionClient
+
+        from latent_policy_msgs.action import TrainPolicy
+        p = self.profile
+        todo = [(m, meth, s) for (m, meth, s) in runs
+                if not (self.policy_dir(m, s) / 'run.json').is_file()]
+        if not todo:
+            return {}
+        g = self.graph()
+        bag = self.record(stage, POLICY_TOPICS)
+        client = ActionClient(g.node, TrainPolicy, 'train_policy')
+        g.wait_for_action(client, 120.0)
+        bar = tqdm(total=len(runs), initial=len(runs) - len(todo), desc=stage, position=1,
+                   leave=False, unit='run')
+        for model_id, method, seed in todo:
+            out = self.policy_dir(model_id, seed)
+            goal = TrainPolicy.Goal(method=method,
+                                    model_id='' if method != 'latent' else model_id,
+                                    seed=seed, iterations=p.em_iterations,
+                                    batch_size=p.em_batch_size, reward_target=p.reward_target,
+                                    output_dir=str(out.resolve()))
+            res = g.run_action(client, goal, feedback=lambda f, m=model_id, s=seed: (
+                bar.set_postfix_str(f'{m}/{s} it {f.iteration}/{f.iterations} '
+                                    f'r={f.mean_reward:.3f}')))
+            if res.status != TrainPolicy.Result.STATUS_OK:
+                raise StageError(f'policy training {model_id}/{seed} failed: {res.message}')
+            write_json(out / 'run.json', {
+                'model_id': model_id, 'method': method, 'seed': seed,
+                'max_average_reward': res.max_average_reward,
+                'mean_rewards': list(res.mean_rewards),
+                'success_rates': list(res.success_rates),
+                'episodes': [int(e) for e in res.episodes],
+                'episodes_to_target': int(res.episodes_to_target),
+                'reward_target': p.reward_target})
+            bar.update()
+        bar.close()
+        self.flush_and_stop(stage)
+        return {'bag': str(bag)}
+
+    def stage_policies(self):
+        p = self.profile
+        return self._train_policies('policies', [(m, 'latent', s) for m in p.models
+                                                 for s in p.policy_seeds])
+
+    def stage_baseline(self):
+        p = self.profile
+        if not p.baseline:
+            return {'skipped': True}
+        return self._train_policies('baseline', [('baseline', 'trajectory_space', s)
+                                                 for s in p.policy_seeds])
+
+    def stage_analysis(self):
+        from latent_campaign.report import analyse
+        self.close_graph()
+        analysis = analyse(self.folder, self.profile)
+        write_json(self.folder / 'metrics' / 'analysis.json', analysis)
+        return {}
+
+    def stage_report(self):
+        from latent_campaign.report import write_report
+        path = write_report(self.folder, self.profile)
+        return {'report': str(path)}
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
+    ap.add_argument('--profile', choices=sorted(PROFILES), default='quick')
+    ap.add_argument('--output', help='campaign folder (default: runs/<profile>)')
+    ap.add_argument('--stages', nargs='+', choices=STAGES, help='run only these stages')
+    ap.add_argument('--fresh', action='store_true',
+                    help='delete the campaign folder first (everything in it is lost)')
+    ap.add_argument('--jobs', type=int, default=2, help='parallel model trainings')
+    ap.add_argument('--device', default='auto', help='torch device: auto (GPU when present), '
+                                                     'cpu, cuda')
+    ap.add_argument('--log-level', default='WARNING')
+    args = ap.parse_args(argv)
+    logging.basicConfig(level=args.log_level, format='%(levelname)s %(name)s: %(message)s')
+    os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+    folder = Path(args.output or f'runs/{args.profile}')
+    if args.fresh and folder.exists():
+        shutil.rmtree(folder)
+    profile = PROFILES[args.profile]
+    print(f'[campaign] profile {profile.name} -> {folder} (ROS namespace /{folder.name}, '
+          f'stages: {", ".join(args.stages or STAGES)})')
+    try:
+        camp = Campaign(profile, folder, jobs=args.jobs, device=args.device)
+    except ValueError as e:
+        print(f'[campaign] {e}', file=sys.stderr)
+        return 2
+    return camp.run(args.stages)
+
+
+if __name__ == '__main__':
+    sys.exit(main())

@@ -247,6 +247,7 @@ class Campaign:
             return {}
         g = self.graph()
         bag = self.record(stage, POLICY_TOPICS)
+        best = self._track_best_episode(g)
         client = ActionClient(g.node, TrainPolicy, 'train_policy')
         g.wait_for_action(client, 120.0)
         bar = tqdm(total=len(runs), initial=len(runs) - len(todo), desc=stage, position=1,
@@ -273,8 +274,52 @@ class Campaign:
                 'reward_target': p.reward_target})
             bar.update()
         bar.close()
+        shown = self.showcase(g, best)
         self.flush_and_stop(stage)
-        return {'bag': str(bag)}
+        return {'bag': str(bag), 'showcase': shown}
+
+    def _track_best_episode(self, g) -> dict:
+        from rclpy.qos import QoSProfile, ReliabilityPolicy
+
+        from latent_policy_msgs.msg import Episode
+        best: dict = {}
+
+        def on_episode(ep):
+            if ep.reward > best.get('reward', -1.0):
+                best.update(reward=ep.reward, scene_seed=ep.scene_seed, run_id=ep.run_id,
+                            trajectory=ep.trajectory.data,
+                            task_state=[ep.task_state.x, ep.task_state.y,
+                                        ep.task_state.theta])
+        best['_sub'] = g.node.create_subscription(
+            Episode, 'episodes', on_episode,
+            QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE))
+        return best
+
+    def showcase(self, g, best: dict) -> dict:
+        """Put the stage's best episode into its bag the way a robot would show it: the scene's
+        camera image (640 x 480) on camera/image_raw, then its trajectory executed as a motion
+        (one joint state per 0.1 s on joint_states)."""
+        from latent_policy_common import contracts
+        from latent_policy_common.conversions import to_float64_list
+        from latent_policy_msgs.srv import ExecuteTrajectories, ResetScene
+        g.node.destroy_subscription(best.pop('_sub'))
+        if 'trajectory' not in best:
+            return {}
+        reset = g.node.create_client(ResetScene, 'reset_scene')
+        execute = g.node.create_client(ExecuteTrajectories, 'execute_trajectories')
+        g.wait_for_service(reset)
+        r = g.call(reset, ResetScene.Request(seed=best['scene_seed'], publish_image=True,
+                                             image_width=640, image_height=480))
+        if r.status != 0:
+            raise StageError(f'showcase reset failed: {r.message}')
+        e = g.call(execute, ExecuteTrajectories.Request(
+            num_trajectories=1, num_joints=contracts.NUM_JOINTS, num_steps=contracts.NUM_STEPS,
+            trajectories=best['trajectory'], task_states=to_float64_list(best['task_state']),
+            as_motion=True), timeout=60.0)
+        if e.status != 0:
+            raise StageError(f'showcase motion failed: {e.message}')
+        return {'run_id': best['run_id'], 'scene_seed': int(best['scene_seed']),
+                'reward': float(e.rewards[0])}
 
     def stage_policies(self):
         p = self.profile

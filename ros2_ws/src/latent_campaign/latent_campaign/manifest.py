@@ -7,6 +7,7 @@ from __future__ import annotations
 
 from dataclasses import asdict
 import datetime as dt
+import json
 from pathlib import Path
 import platform
 from typing import Any
@@ -29,7 +30,7 @@ class Manifest:
     @classmethod
     def open(cls, folder: Path, profile, stages: list[str]) -> 'Manifest':
         path = folder / 'manifest.json'
-        config = asdict(profile)
+        config = json.loads(json.dumps(asdict(profile)))  # tuples -> lists, as stored
         if path.exists():
             data = read_json(path)
             if data['config'] != config:

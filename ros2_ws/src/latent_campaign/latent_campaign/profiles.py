@@ -35,7 +35,7 @@ class Profile:
     policy_seeds: tuple[int, ...] = (0, 1, 2)
     em_iterations: int = 50
     em_batch_size: int = 64
-    reward_target: float = 0.6
+    reward_target: float = 0.3
     baseline: bool = True
     # ROS graph
     execution_mode: str = 'kinematic'
@@ -48,7 +48,7 @@ QUICK = replace(
     PAPER, name='quick', dataset_size=2000,
     models=('VAE1', 'VAE5', 'VAE9', 'GAN1', 'GAN5', 'GAN9'),
     vae_epochs=150, gan_epochs=60, samples_per_intervention=100, resamples=2, l3_anchors=20,
-    l3_points=200, l3_train=140, pr_samples=2000, policy_seeds=(0,), em_iterations=12,
+    l3_points=200, l3_train=140, pr_samples=2000, policy_seeds=(0,), em_iterations=25,
     em_batch_size=48)
 
 TINY = replace(

@@ -245,8 +245,10 @@ def write_report(folder: Path, profile) -> Path:
         _csv(out / 'table6_ard.csv', ard, ['models', 'n_models'] + list(MEASURES))
     figs = _figures(folder, out, a)
     manifest = read_json(folder / 'manifest.json')
-    stage_rows = [{'stage': s, 'status': v['status'], 'seconds': v.get('seconds', math.nan)}
-                  for s, v in manifest['stages'].items()]
+    from latent_campaign.campaign import STAGES
+    stage_rows = [{'stage': s, 'status': manifest['stages'][s]['status'],
+                   'seconds': manifest['stages'][s].get('seconds', math.nan)}
+                  for s in STAGES if s in manifest['stages']]
     bags = []
     for b in sorted((folder / 'bags').glob('*')):
         try:

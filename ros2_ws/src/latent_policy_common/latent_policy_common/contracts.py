@@ -35,9 +35,17 @@ JOINT_LOWER = np.array([-2.94088, -2.50455, -2.94088, -2.15548, -5.06145, -1.535
 JOINT_UPPER = np.array([2.94088, 0.75922, 2.94088, 1.39626, 5.06145, 2.40855, 3.99680])
 JOINT_VELOCITY_LIMIT = np.array([3.14159, 3.14159, 3.14159, 3.14159, 6.98132, 6.98132, 6.98132])
 
-# The fixed home ("ready") pose: TCP at (0.325, -0.15, 0.20) pointing down, yaw 0.  From it,
-# stepwise IK reaches the whole task patch within one solution family (shared/notes/yumi.md).
-HOME_POSE_DEG = (79.7, -101.5, -77.9, 37.9, 28.2, -88.0, 47.3)
+# The fixed home ("ready") pose: TCP at (0.325, -0.15, 0.20) pointing down, yaw 0 (within 1e-5 m
+# and 1e-4 rad).  Found by moving the ready pose of shared/notes/yumi.md (79.7, -101.5, -77.9,
+# 37.9, 28.2, -88.0, 47.3 deg, whose yumi_joint_5_r sat on its lower limit) along its self-motion
+# manifold (the arm angle: null-space steps of the TCP Jacobian, re-projected by DLS IK) to the
+# point that best keeps the demonstrations inside the limits.  Joint margins to the nearest limit
+# (rad): 1.648, 1.215, 1.339, 0.737, 4.402, 0.318, 2.786.  From it the planner's stepwise IK
+# (yumi_sim_bridge.demonstrations) solves a 26 x 31 x 32 grid over the whole task patch and 15750
+# random goals in one solution family (largest joint change between neighbouring grid goals
+# 0.2 rad), with every demonstration >= 0.26 rad inside every limit and the TCP >= 0.0348 m above
+# the table; demonstrations plus N(0, 0.02) rad/s noise clip in 0 of 20000 cases (60% before).
+HOME_POSE_DEG = (74.09, -73.87, -91.78, 37.80, 37.79, -69.79, 69.38)
 HOME_POSE = np.deg2rad(np.array(HOME_POSE_DEG))
 
 # --- End state ------------------------------------------------------------------------------

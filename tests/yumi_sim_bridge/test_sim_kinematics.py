@@ -1,0 +1,173 @@
+"""Batched kinematics of yumi_sim_bridge against pybullet and against reference loops."""
+from __future__ import annotations
+
+import numpy as np
+import pybullet
+from pybullet_utils import bullet_client
+import pytest
+
+from latent_policy_common import contracts
+from yumi_sim_bridge import kinematics, urdf_model
+
+
+@pytest.fixture(scope='module')
+def kin():
+    return kinematics.ArmKinematics(urdf_model.right_arm_chain(urdf_model.generated_urdf()))
+
+
+def _random_velocities(n, scale, seed):
+    rng = np.random.default_rng(seed)
+    return rng.normal(0.0, scale, (n,) + contracts.TRAJECTORY_SHAPE).astype(np.float32)
+
+
+def test_generated_urdf_has_tcp_link_and_leaves_site_packages_alone(tmp_path):
+    path = urdf_model.generated_urdf(tmp_path)
+    assert path.is_file() and tmp_path in path.parents
+    again = urdf_model.generated_urdf(tmp_path)
+    assert again == path  # keyed by content: written once
+    text = path.read_text()
+    assert f'name="{urdf_model.TCP_LINK}"' in text and 'package://' not in text
+    assert '<collision' not in text
+
+
+def test_fk_matches_pybullet_get_link_state(kin):
+    client = bullet_client.BulletClient(connection_mode=pybullet.DIRECT)
+    try:
+        robot = client.loadURDF(str(urdf_model.generated_urdf()), useFixedBase=True)
+        joints, links = {}, {}
+        for i in range(client.getNumJoints(robot)):
+            info = client.getJointInfo(robot, i)
+            joints[info[1].decode()] = i
+            links[info[12].decode()] = i
+        rng = np.random.default_rng(0)
+        qs = rng.uniform(contracts.JOINT_LOWER, contracts.JOINT_UPPER, (100, 7))
+        qs[0] = contracts.HOME_POSE
+        tcp = kin.fk(qs)
+        for q, t in zip(qs, tcp):
+            for name, v in zip(contracts.JOINT_NAMES, q):
+                client.resetJointState(robot, joints[name], float(v))
+            state = client.getLinkState(robot, links[urdf_model.TCP_LINK],
+                                        computeForwardKinematics=True)
+            pos = np.array(state[4])
+            rot = np.array(client.getMatrixFromQuaternion(state[5])).reshape(3, 3)
+            assert np.abs(pos - t[:, 3]).max() < 1e-6
+            d = rot.T @ t[:, :3]
+            angle = np.linalg.norm([d[2, 1] - d[1, 2], d[0, 2] - d[2, 0], d[1, 0] - d[0, 1]]) / 2
+            assert angle < 1e-5
+    finally:
+        client.disconnect()
+
+
+def test_end_state_convention(kin):
+    home = kin.end_states(contracts.HOME_POSE[None])[0]
+    # the ready pose: TCP at (0.325, -0.15, 0.20) pointing down, yaw 0 (shared/notes/yumi.md)
+    np.testing.assert_allclose(home[:3], [0.325, -0.15, 0.20], atol=1e-3)
+    np.testing.assert_allclose(home[3:], 0.0, atol=2e-3)
+    rng = np.random.default_rng(1)
+    rpy = rng.uniform(-1.0, 1.0, (50, 3))
+    back = kinematics.end_state_from_transform(np.zeros((50, 3)),
+                                               kinematics.rotation_from_end_state(rpy))
+    np.testing.assert_allclose(back[:, 3:], rpy, atol=1e-12)
+    yaw = rng.uniform(-3.0, 3.0, 50)
+    down = kinematics.end_state_from_transform(np.zeros((50, 3)), kinematics.grasp_rotation(yaw))
+    np.testing.assert_allclose(down[:, 3:5], 0.0, atol=1e-12)
+    np.testing.assert_allclose(down[:, 5], yaw, atol=1e-12)
+    assert np.allclose(kinematics.grasp_rotation(np.array([0.0]))[0][:, 2], [0, 0, -1])
+
+
+def test_tcp_height_equals_fk(kin):
+    qs = np.random.default_rng(2).uniform(contracts.JOINT_LOWER, contracts.JOINT_UPPER, (64, 7))
+    np.testing.assert_allclose(kin.tcp_height(qs), kin.fk(qs)[:, 2, 3], atol=1e-12)
+
+
+@pytest.mark.parametrize('scale', [0.0, 0.05, 0.5])
+def test_fast_integration_equals_sequential_reference(kin, scale):
+    traj = _random_velocities(300, scale, 3)
+    res = kinematics.execute_kinematic(kin, traj)
+    # reference: the contract's loop, one trajectory at a time
+    lo, hi = contracts.JOINT_LOWER, contracts.JOINT_UPPER
+    for i in range(0, 300, 37):
+        q = contracts.HOME_POSE.copy()
+        clipped, below = False, False
+        for t in range(contracts.NUM_STEPS):
+            raw = q + traj[i, :, t].astype(np.float64) * contracts.DT
+            q = np.clip(raw, lo, hi)
+            clipped |= bool(np.any(q != raw))
+            below |= bool(kin.tcp_height(q) < contracts.TABLE_TOP_Z)
+        np.testing.assert_allclose(res.final_positions[i], q, atol=1e-12)
+        assert bool(res.item_status[i] & kinematics.STATUS_JOINT_LIMIT) == clipped
+        assert bool(res.item_status[i] & kinematics.STATUS_BELOW_TABLE) == below
+    np.testing.assert_allclose(res.end_states, kin.end_states(res.final_positions))
+    if scale == 0.0:
+        assert not res.item_status.any()
+        np.testing.assert_allclose(res.final_positions, np.broadcast_to(contracts.HOME_POSE,
+                                                                        (300, 7)))
+
+
+def test_status_flags_match_exhaustive_check(kin):
+    from yumi_sim_bridge.demonstrations import DemonstrationPlanner, sample_goals
+    demos, _, _ = DemonstrationPlanner(kin).plan(sample_goals(200, 4))
+    # demonstrations stretched by 0.8..1.6 and perturbed: some overshoot into the table
+    gain = np.linspace(0.8, 1.6, 200, dtype=np.float32)[:, None, None]
+    traj = np.concatenate([demos * gain + _random_velocities(200, 0.05, 4),
+                           _random_velocities(200, 0.5, 5)])
+    res = kinematics.execute_kinematic(kin, traj)
+    paths = kinematics.joint_paths(traj)
+    below = (kin.tcp_height(paths) < contracts.TABLE_TOP_Z).any(axis=1)
+    assert below.any() and (~below).any()  # the test exercises both outcomes
+    np.testing.assert_array_equal(res.item_status & 2 > 0, below)
+    lo_hit = (paths <= contracts.JOINT_LOWER).any(axis=(1, 2))
+    hi_hit = (paths >= contracts.JOINT_UPPER).any(axis=(1, 2))
+    assert np.all(res.item_status[lo_hit | hi_hit] & 1)
+    assert np.all(paths >= contracts.JOINT_LOWER) and np.all(paths <= contracts.JOINT_UPPER)
+
+
+def test_threads_and_chunks_do_not_change_results(kin):
+    traj = _random_velocities(1500, 0.1, 5)
+    a = kinematics.execute_kinematic(kin, traj, threads=1)
+    b = kinematics.execute_kinematic(kin, traj, threads=2)
+    np.testing.assert_array_equal(a.end_states, b.end_states)
+    np.testing.assert_array_equal(a.item_status, b.item_status)
+    c = kinematics.execute_kinematic(kin, traj[700:701])
+    np.testing.assert_array_equal(c.end_states[0], a.end_states[700])
+
+
+def test_joint_path_is_the_executed_path(kin):
+    traj = _random_velocities(1, 0.2, 6)[0]
+    path = kinematics.joint_path(traj)
+    assert path.shape == (80, 7)
+    np.testing.assert_array_equal(path[0], contracts.HOME_POSE)
+    res = kinematics.execute_kinematic(kin, traj)
+    np.testing.assert_array_equal(path[-1], res.final_positions[0])
+
+
+@pytest.mark.parametrize('bad', [
+    np.zeros((7, 78), np.float32), np.zeros((2, 79, 7), np.float32),
+    np.zeros((0, 7, 79), np.float32), np.full((1, 7, 79), np.nan, np.float32)])
+def test_bad_trajectories_raise_value_error(kin, bad):
+    with pytest.raises(ValueError):
+        kinematics.execute_kinematic(kin, bad)
+    with pytest.raises(ValueError):
+        kinematics.joint_path(bad)
+
+
+def test_ik_reaches_grasp_poses(kin):
+    rng = np.random.default_rng(7)
+    goals = rng.uniform(contracts.TASK_LOW, contracts.TASK_HIGH, (20, 3))
+    pos = np.c_[goals[:, :2], np.full(20, contracts.GRASP_HEIGHT)]
+    q = np.broadcast_to(contracts.HOME_POSE, (20, 7)).copy()
+    for a in np.linspace(0.1, 1.0, 10):  # stepwise, as the planner does
+        home = kin.end_states(contracts.HOME_POSE[None])[0]
+        q, res = kin.solve_ik(q, home[:3] + a * (pos - home[:3]),
+                              kinematics.grasp_rotation(a * goals[:, 2]), iterations=20)
+    es = kin.end_states(q)
+    np.testing.assert_allclose(es[:, :3], pos, atol=1e-8)
+    np.testing.assert_allclose(es[:, 5], goals[:, 2], atol=1e-8)
+
+
+@pytest.mark.parametrize('value', [np.nan, np.inf, -np.inf])
+def test_non_finite_value_anywhere_in_a_batch_raises(kin, value):
+    traj = _random_velocities(700, 0.05, 8)
+    traj[650, 3, 40] = value  # in the second chunk, mid-trajectory
+    with pytest.raises(ValueError, match='NaN or inf'):
+        kinematics.execute_kinematic(kin, traj, threads=2)

@@ -341,9 +341,17 @@ class Campaign:
         return {}
 
     def stage_report(self):
+        from latent_campaign.replay import replay_campaign
         from latent_campaign.report import write_report
+        replay = replay_campaign(self.folder)
+        write_json(self.folder / 'report' / 'replay.json', replay)
+        bad = [r for r in replay['evaluations'] + replay['curves'] if r['status'] == 'mismatch']
         path = write_report(self.folder, self.profile)
-        return {'report': str(path)}
+        if bad:
+            raise StageError(f'offline replay of the bags disagrees with the online results '
+                             f'for {[r.get("model_id") or r.get("run_id") for r in bad]}')
+        return {'report': str(path), 'replayed': len(replay['evaluations']) +
+                len(replay['curves'])}
 
 
 def main(argv=None) -> int:

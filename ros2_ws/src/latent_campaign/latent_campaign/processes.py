@@ -26,6 +26,16 @@ def install_prefix() -> Path:
     return here.parents[3] / 'install'
 
 
+def _die_with_parent() -> None:
+    """preexec_fn: the child gets SIGINT when the process that started it dies (Linux
+    PR_SET_PDEATHSIG), so a killed campaign or test never leaves orphaned nodes behind."""
+    import ctypes
+    try:
+        ctypes.CDLL('libc.so.6', use_errno=True).prctl(1, signal.SIGINT)  # 1 = PR_SET_PDEATHSIG
+    except OSError:  # pragma: no cover - not Linux
+        pass
+
+
 def fastdds_tool() -> Path | None:
     venv = os.environ.get('VIRTUAL_ENV')
     cand = Path(venv) / 'bin' / 'fastdds' if venv else None
@@ -78,7 +88,8 @@ class NodeProcess:
     def start(self) -> 'NodeProcess':
         self._log = open(self.log_path, 'wb')
         self.proc = subprocess.Popen(self.cmd, env=self.env, stdout=self._log,
-                                     stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL)
+                                     stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
+                                     preexec_fn=_die_with_parent)
         return self
 
     @property

@@ -261,6 +261,13 @@ def write_report(folder: Path, profile) -> Path:
             bags.append({'bag': b.name, 'messages': 0, 'MB': 0.0, 'splits': 0,
                          'topics': 'no closed split'})
     de = a.get('data_efficiency', {})
+    replay_path = folder / 'report' / 'replay.json'
+    replay = read_json(replay_path) if replay_path.is_file() else {'evaluations': [],
+                                                                    'curves': []}
+    replay_rows = ([{'what': f'evaluation {r["model_id"]}', 'bag': r.get('bag', ''),
+                     'status': r['status']} for r in replay['evaluations']] +
+                   [{'what': f'learning curve {r["run_id"]}', 'bag': '',
+                     'status': r['status']} for r in replay['curves']])
     md = [f'# Campaign report: profile `{profile.name}`', '',
           f'Campaign folder `{folder}`; seed {profile.seed}; data set of '
           f'{profile.dataset_size} demonstrations; {len(rows)} generative models; policy seeds '
@@ -288,6 +295,11 @@ def write_report(folder: Path, profile) -> Path:
           '## Figures', '',
           f'![Figure 3]({figs["figure3"]})', '', f'![Figure 4]({figs["figure4"]})', '',
           f'![Figure 5]({figs["figure5"]})', '',
+          '## Offline replay of the bags', '',
+          'Every measure recomputed from the recorded evaluation samples and every learning '
+          'curve rebuilt from the recorded episodes (`replay_bags`), compared with the online '
+          'results.', '',
+          _table(replay_rows, ['what', 'bag', 'status']) if replay_rows else 'no bags', '',
           '## Stages', '', _table(stage_rows, ['stage', 'status', 'seconds']), '',
           '## Bags', '', _table(bags, ['bag', 'messages', 'MB', 'splits', 'topics'])
           if bags else 'none', '']

@@ -1,0 +1,95 @@
+"""End to end: the tiny profile of the campaign through real node processes, killed mid-stage
+and resumed; its report is filled from the run's own numbers; its bags decode with rosbags and
+with the independent mcap reader; replay reproduces the online measures."""
+from __future__ import annotations
+
+import json
+from pathlib import Path
+import signal
+import subprocess
+import time
+
+import pytest
+
+from latent_campaign.processes import executable_path
+
+pytestmark = pytest.mark.slow
+
+
+def _start(folder: Path, env: dict) -> subprocess.Popen:
+    return subprocess.Popen([str(executable_path('latent_campaign', 'campaign')), '--profile',
+                             'tiny', '--output', str(folder)], env=env,
+                            stdout=open(folder.parent / f'{folder.name}.out', 'ab'),
+                            stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL)
+
+
+def _stage_status(folder: Path) -> dict:
+    try:
+        return {k: v['status'] for k, v in
+                json.loads((folder / 'manifest.json').read_text())['stages'].items()}
+    except (FileNotFoundError, json.JSONDecodeError):
+        return {}
+
+
+def test_tiny_campaign_killed_mid_stage_resumes_and_reports(tmp_path, node_env):
+    folder = tmp_path / 'camp'
+    folder.mkdir()
+    env = {**node_env, 'LP_CAMPAIGN_DOMAIN_ID': node_env['ROS_DOMAIN_ID']}
+    proc = _start(folder, env)
+    deadline = time.monotonic() + 300
+    # Kill it hard while the policy stage runs (its bag is open, its nodes are up).
+    while _stage_status(folder).get('policies') != 'running':
+        assert proc.poll() is None, (folder.parent / 'camp.out').read_text()[-3000:]
+        assert time.monotonic() < deadline, 'campaign never reached the policies stage'
+        time.sleep(0.2)
+    time.sleep(3.0)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait(30)
+    status = _stage_status(folder)
+    assert [status[s] for s in ('dataset', 'models', 'evaluation')] == ['done'] * 3
+    assert status['policies'] == 'running'
+    finished_models = sorted(p.name for p in (folder / 'models').iterdir())
+    time.sleep(2.0)  # its nodes got SIGINT from PR_SET_PDEATHSIG and shut down
+
+    proc = _start(folder, env)
+    assert proc.wait(600) == 0, (folder.parent / 'camp.out').read_text()[-4000:]
+    status = _stage_status(folder)
+    assert set(status.values()) == {'done'}, status
+    assert sorted(p.name for p in (folder / 'models').iterdir()) == finished_models
+    # The killed attempt's bag is kept and still opens; the resumed one is a new bag.
+    assert (folder / 'bags' / 'policies_0').is_dir() and (folder / 'bags' / 'policies_1').is_dir()
+
+    # The report's tables hold this run's numbers.
+    report = (folder / 'report' / 'report.md').read_text()
+    metrics = json.loads((folder / 'metrics' / 'VAE5.json').read_text())
+    assert f"{metrics['measures']['dip']:.4g}" in report
+    run = json.loads((folder / 'policies' / 'GAN9' / '0' / 'run.json').read_text())
+    assert f"{run['max_average_reward']:.4g}" in report
+    for name in ('figure3_learning_curves.png', 'figure4_dip_dir.png',
+                 'figure5_precision_recall.png', 'table1_vae.csv', 'table2_infogan.csv',
+                 'table5_l3.csv', 'table6_ard.csv'):
+        assert (folder / 'report' / name).stat().st_size > 0, name
+
+    # Replay reproduces every online measure and learning curve.
+    replay = json.loads((folder / 'report' / 'replay.json').read_text())
+    assert len(replay['evaluations']) >= 6
+    assert all(r['status'] == 'ok' for r in replay['evaluations'])
+    assert {r['status'] for r in replay['curves']} == {'ok'}
+    out = subprocess.run([str(executable_path('latent_campaign', 'replay_bags')), str(folder),
+                          '--json', str(tmp_path / 'replay.json')], env=env,
+                         capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stdout + out.stderr
+
+    # The bags decode with an independent reader (mcap + mcap-ros2-support), file by file.
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
+    seen = set()
+    for f in sorted((folder / 'bags').glob('*/*.mcap')):
+        with open(f, 'rb') as fh:
+            for _s, channel, _m, decoded in make_reader(
+                    fh, decoder_factories=[DecoderFactory()]).iter_decoded_messages():
+                seen.add(channel.topic.rsplit('/', 1)[-1])
+                if channel.topic.endswith('/episodes'):
+                    assert 0.0 <= decoded.reward <= 1.0
+    assert {'episodes', 'evaluation_samples', 'metrics', 'joint_states',
+            'image_raw'} <= seen, seen

@@ -154,8 +154,23 @@ class Campaign:
         g.add(f'recorder_{stage}', 'latent_campaign', 'bag_recorder',
               {'bag_path': str(bag.resolve()), 'split_seconds': 2.0,
                'topics': '[' + ','.join(topics) + ']'})
-        time.sleep(1.0)  # let the recorder discover the publishers before traffic starts
+        self._wait_recorder(g, topics)
         return bag
+
+    def _wait_recorder(self, g, topics, timeout: float = 60.0) -> None:
+        """Block until the recorder subscribes to every wanted topic that has a publisher, so
+        that no message of the stage is published before the bag can hold it."""
+        names = [g.node.resolve_topic_name(t) for t in topics]
+        end = time.monotonic() + timeout
+        while time.monotonic() < end:
+            g.check_alive()
+            missing = [t for t in names if g.node.get_publishers_info_by_topic(t) and not any(
+                i.node_name == 'bag_recorder' for i in g.node.get_subscriptions_info_by_topic(t))]
+            if not missing:
+                time.sleep(0.3)  # matching completes shortly after discovery
+                return
+            time.sleep(0.1)
+        raise StageError(f'the bag recorder did not subscribe to {missing} within {timeout} s')
 
     def stop_recording(self, stage: str) -> None:
         if self._graph is not None:

@@ -223,9 +223,9 @@ class Campaign:
         if not todo:
             return {'models': list(p.models)}
         g = self.graph()
-        bag = self.record('evaluation', EVAL_TOPICS)
         client = ActionClient(g.node, EvaluateModel, 'evaluate_model')
-        g.wait_for_action(client, 120.0)
+        g.wait_for_action(client, 120.0)  # the nodes are up: their publishers exist
+        bag = self.record('evaluation', EVAL_TOPICS)
         bar = tqdm(total=len(p.models), initial=len(p.models) - len(todo), desc='evaluation',
                    position=1, leave=False, unit='model')
         for model_id in todo:
@@ -261,10 +261,10 @@ class Campaign:
         if not todo:
             return {}
         g = self.graph()
+        client = ActionClient(g.node, TrainPolicy, 'train_policy')
+        g.wait_for_action(client, 120.0)  # the nodes are up: their publishers exist
         bag = self.record(stage, POLICY_TOPICS)
         best = self._track_best_episode(g)
-        client = ActionClient(g.node, TrainPolicy, 'train_policy')
-        g.wait_for_action(client, 120.0)
         bar = tqdm(total=len(runs), initial=len(runs) - len(todo), desc=stage, position=1,
                    leave=False, unit='run')
         for model_id, method, seed in todo:

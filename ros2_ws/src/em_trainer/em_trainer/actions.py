@@ -5,8 +5,9 @@ action space turns u into what the environment runs:
 
 * :class:`LatentActionSpace` (the paper's method): alpha = squash(u), tau = g(alpha) by the
   environment's generator.  The squash keeps actions inside the prior's support (issue 6):
-  - prior N(0, I) (beta-VAE): identity -- the Gaussian already lives on R^Na.  With the default
-    initial std of 1 the initial policy *is* the prior.
+  - prior N(0, I) (beta-VAE): identity -- the Gaussian already lives on R^Na.  With
+    ``init_std=1`` the initial policy is the prior; the default 0.7 (EMConfig) starts a little
+    narrower, which wastes fewer early episodes in the prior's tails.
   - prior U(-1, 1) (InfoGAN): alpha = tanh(u).  tanh is a smooth bijection R -> (-1, 1), so
     importance ratios and KL terms computed on u equal those on alpha (the Jacobians cancel) and
     no probability mass piles up on the boundary, which clipping would do.  ``'clip'`` is

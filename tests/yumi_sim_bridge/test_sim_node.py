@@ -116,3 +116,21 @@ def test_bad_requests_are_rejected_and_node_keeps_serving(sim, ros_client, case)
 def test_sigint_shuts_down_cleanly(sim):
     proc, _ = sim
     assert proc.stop() == 0, proc.output()[-2000:]
+
+
+def test_parameters_load_from_yaml(launch, ros_client, tmp_path):
+    """The node reads its parameters from a ROS params file like config/yumi_sim.yaml."""
+    from pathlib import Path
+
+    from latent_policy_msgs.srv import ResetScene
+    cfg = Path(__file__).resolve().parents[2] / 'ros2_ws' / 'src' / 'yumi_sim_bridge' / \
+        'config' / 'yumi_sim.yaml'
+    text = cfg.read_text().replace('image_width: 128', 'image_width: 64')
+    assert 'image_width: 64' in text
+    (tmp_path / 'sim.yaml').write_text(text)
+    proc = launch('yumi_sim_bridge', 'yumi_sim', namespace='/p',
+                  args=['--ros-args', '--params-file', str(tmp_path / 'sim.yaml')])
+    cli = ros_client.node.create_client(ResetScene, '/p/reset_scene')
+    ros_client.wait_for_service(cli, 60.0, proc=proc)
+    resp = ros_client.call(cli, ResetScene.Request(seed=1))
+    assert resp.status == 0 and (resp.image.width, resp.image.height) == (64, 128)

@@ -12,12 +12,9 @@ STATUS_PEER_UNAVAILABLE with the service's name, not a hang.
 """
 from __future__ import annotations
 
-import threading
 import time
 
 import numpy as np
-from rclpy.action import ActionServer, CancelResponse, GoalResponse
-from rclpy.callback_groups import ReentrantCallbackGroup
 from rclpy.node import Node
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 
@@ -25,9 +22,11 @@ from em_trainer.cli import make_config
 from latent_policy_common import contracts
 from latent_policy_common import conversions as cv
 from latent_policy_common.node_runtime import (
+    OneGoalAtATime,
     PeerUnavailableError,
     ServiceCaller,
     declare,
+    finish_goal,
     run_node,
 )
 from latent_policy_msgs.action import TrainPolicy
@@ -127,44 +126,19 @@ class EMTrainerNode(Node):
                                           timeout)
         self.select_srv = ServiceCaller(self, SelectModel, 'select_model', timeout)
         self.episode_pub = self.create_publisher(Episode, 'episodes', EPISODE_QOS)
-        self._busy = threading.Lock()
-        self.server = ActionServer(self, TrainPolicy, 'train_policy', self.execute,
-                                   goal_callback=self.on_goal,
-                                   cancel_callback=lambda _g: CancelResponse.ACCEPT,
-                                   callback_group=ReentrantCallbackGroup())
+        self.server = OneGoalAtATime(self, TrainPolicy, 'train_policy', self.execute,
+                                     'a training run')
         self.get_logger().info('em_trainer ready')
 
-    def on_goal(self, goal) -> GoalResponse:
-        if self._busy.locked():
-            self.get_logger().warning('rejecting goal: a training run is in progress')
-            return GoalResponse.REJECT
-        return GoalResponse.ACCEPT
-
     def execute(self, goal_handle):
-        with self._busy:
-            return self._train(goal_handle)
-
-    def _train(self, goal_handle):
         from em_trainer.runs import run_training
         goal = goal_handle.request
         R = TrainPolicy.Result
         result = R()
 
         def finish(status, message):
-            result.status, result.message = status, message
-            if status == R.STATUS_OK:
-                goal_handle.succeed()
-            elif status == R.STATUS_CANCELLED:
-                goal_handle.canceled()
-            else:
-                goal_handle.abort()
-            text = f'{goal.method or "latent"} {goal.model_id}/{goal.seed}: {message}'
-            # rclpy forbids one call site logging at two severities: two call sites.
-            if status == R.STATUS_OK:
-                self.get_logger().info(text)
-            else:
-                self.get_logger().error(text)
-            return result
+            return finish_goal(self, goal_handle, result, status, message,
+                               f'{goal.method or "latent"} {goal.model_id}/{goal.seed}')
 
         method = goal.method or TrainPolicy.Goal.METHOD_LATENT
         problems = []

@@ -15,13 +15,10 @@ from dataclasses import replace
 import json
 import math
 from pathlib import Path
-import threading
 import time
 import uuid
 
 import numpy as np
-from rclpy.action import ActionServer, CancelResponse, GoalResponse
-from rclpy.callback_groups import ReentrantCallbackGroup
 from rclpy.node import Node
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 
@@ -31,9 +28,11 @@ from latent_policy_common import contracts
 from latent_policy_common import conversions as cv
 from latent_policy_common.dataset import load_dataset
 from latent_policy_common.node_runtime import (
+    OneGoalAtATime,
     PeerUnavailableError,
     ServiceCaller,
     declare,
+    finish_goal,
     run_node,
 )
 from latent_policy_msgs.action import EvaluateModel
@@ -131,18 +130,9 @@ class EvaluatorNode(Node):
                                                  RELIABLE)
         self.metrics_pub = self.create_publisher(ModelMetrics, 'metrics', RELIABLE)
         self._datasets: dict[str, object] = {}
-        self._busy = threading.Lock()
-        self.server = ActionServer(self, EvaluateModel, 'evaluate_model', self.execute,
-                                   goal_callback=self.on_goal,
-                                   cancel_callback=lambda _g: CancelResponse.ACCEPT,
-                                   callback_group=ReentrantCallbackGroup())
+        self.server = OneGoalAtATime(self, EvaluateModel, 'evaluate_model', self.execute,
+                                     'an evaluation')
         self.get_logger().info('evaluator ready')
-
-    def on_goal(self, goal) -> GoalResponse:
-        if self._busy.locked():
-            self.get_logger().warning('rejecting goal: an evaluation is already running')
-            return GoalResponse.REJECT
-        return GoalResponse.ACCEPT
 
     # --- peers ----------------------------------------------------------------------------
     def _generate(self, model_id: str, latents: np.ndarray) -> np.ndarray:
@@ -180,28 +170,12 @@ class EvaluatorNode(Node):
 
     # --- the goal -------------------------------------------------------------------------
     def execute(self, goal_handle):
-        with self._busy:
-            return self._execute_goal(goal_handle)
-
-    def _execute_goal(self, goal_handle):
         goal = goal_handle.request
         R = EvaluateModel.Result
         result = R()
 
         def finish(status: int, message: str):
-            result.status, result.message = status, message
-            if status == R.STATUS_OK:
-                goal_handle.succeed()
-            elif status == R.STATUS_CANCELLED and goal_handle.is_cancel_requested:
-                goal_handle.canceled()
-            else:
-                goal_handle.abort()
-            # rclpy forbids one call site logging at two severities: two call sites.
-            if status == R.STATUS_OK:
-                self.get_logger().info(f'{goal.model_id}: {message}')
-            else:
-                self.get_logger().error(f'{goal.model_id}: {message}')
-            return result
+            return finish_goal(self, goal_handle, result, status, message, goal.model_id)
 
         try:
             settings = settings_from_goal(goal)

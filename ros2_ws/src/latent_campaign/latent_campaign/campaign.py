@@ -34,7 +34,7 @@ import zlib
 from tqdm import tqdm
 
 from latent_campaign.manifest import DONE, Manifest
-from latent_campaign.processes import executable_path
+from latent_campaign.processes import executable_path, share_file
 from latent_campaign.profiles import PROFILES, Profile
 from latent_policy_common.files import read_json, write_json
 
@@ -135,7 +135,8 @@ class Campaign:
             g = Graph(self.name, self.domain_id, self.logs)
             p = self.profile
             g.add('yumi_sim', 'yumi_sim_bridge', 'yumi_sim',
-                  {'execution_mode': p.execution_mode, 'seed': p.seed})
+                  {'execution_mode': p.execution_mode, 'seed': p.seed},
+                  params_file=share_file('yumi_sim_bridge', 'config/yumi_sim.yaml'))
             g.add('trajectory_generator', 'generative_models', 'trajectory_generator',
                   {'models_dir': str(self.models_dir.resolve()), 'device': self.device})
             g.add('evaluator', 'evaluator', 'evaluator', {})

@@ -41,11 +41,15 @@ class Graph:
         self._spin = threading.Thread(target=self.executor.spin, daemon=True)
         self._spin.start()
 
-    def add(self, name: str, package: str, executable: str, params: dict | None = None
-            ) -> NodeProcess:
+    def add(self, name: str, package: str, executable: str, params: dict | None = None,
+            params_file: Path | None = None) -> NodeProcess:
+        """Start a node; ``params_file`` (a ROS params YAML) is loaded first, ``params``
+        override it."""
         if name in self.procs and self.procs[name].alive():
             return self.procs[name]
         proc = NodeProcess(package, executable, params=params, env=self.env,
+                           args=['--ros-args', '--params-file', str(params_file)]
+                           if params_file else None,
                            log_path=self.log_dir / f'{name}.log', namespace=self.namespace)
         proc.start()
         self.procs[name] = proc

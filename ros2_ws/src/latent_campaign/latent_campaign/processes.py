@@ -50,6 +50,14 @@ def executable_path(package: str, executable: str) -> Path:
     return path
 
 
+def share_file(package: str, relative: str) -> Path:
+    """An installed data file: <install>/<pkg>/share/<pkg>/<relative> (ament's share dir)."""
+    path = install_prefix() / package / 'share' / package / relative
+    if not path.is_file():
+        raise FileNotFoundError(f'{path} not found: run scripts/setup.sh (colcon build) first')
+    return path
+
+
 def param_args(params: dict[str, Any] | None) -> list[str]:
     out: list[str] = []
     for k, v in (params or {}).items():

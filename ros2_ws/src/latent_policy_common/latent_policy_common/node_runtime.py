@@ -5,6 +5,8 @@
 - ``ServiceCaller``: a blocking service call with a timeout that gives a clear error instead of a
   hang when a peer stops answering;
 - ``declare(node, name, default, description, read_only)``: parameter with a descriptor;
+- ``OneGoalAtATime``: an action server that runs one goal at a time (others are rejected),
+  accepts cancels, and ``finish_goal`` that ends a goal with a status and a logged message;
 - ``guarded(node)``: wraps a service callback so that an unexpected exception is logged with
   its traceback and answered with STATUS_INTERNAL_ERROR instead of killing the node.
 """
@@ -45,6 +47,46 @@ def guarded(node: Node, handler: Callable) -> Callable:
             response.message = f'internal error: {e!r}'
             return response
     return wrapper
+
+
+class OneGoalAtATime:
+    """An ActionServer whose goals run one at a time in ``execute(goal_handle)``."""
+
+    def __init__(self, node: Node, action_type, name: str, execute: Callable, what: str):
+        from rclpy.action import ActionServer, CancelResponse, GoalResponse
+        from rclpy.callback_groups import ReentrantCallbackGroup
+        self.node, self.what = node, what
+        self.lock = threading.Lock()
+
+        def on_goal(_goal):
+            if self.lock.locked():
+                node.get_logger().warning(f'rejecting goal: {what} is already running')
+                return GoalResponse.REJECT
+            return GoalResponse.ACCEPT
+
+        def run(goal_handle):
+            with self.lock:
+                return execute(goal_handle)
+
+        self.server = ActionServer(node, action_type, name, run, goal_callback=on_goal,
+                                   cancel_callback=lambda _g: CancelResponse.ACCEPT,
+                                   callback_group=ReentrantCallbackGroup())
+
+
+def finish_goal(node: Node, goal_handle, result, status: int, message: str, label: str):
+    """End a goal: succeed on result.STATUS_OK, canceled on STATUS_CANCELLED, else abort; the
+    status and message go into ``result`` (which is returned) and the node's log."""
+    result.status, result.message = status, message
+    if status == result.STATUS_OK:
+        goal_handle.succeed()
+        node.get_logger().info(f'{label}: {message}')
+        return result
+    if status == result.STATUS_CANCELLED:
+        goal_handle.canceled()
+    else:
+        goal_handle.abort()
+    node.get_logger().error(f'{label}: {message}')
+    return result
 
 
 def run_node(factory: Callable[[], Node], args=None, num_threads: int = 4) -> None:

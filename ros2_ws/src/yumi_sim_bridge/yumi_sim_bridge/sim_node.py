@@ -27,7 +27,7 @@ from latent_policy_common import contracts
 from latent_policy_common import conversions as cv
 from latent_policy_common.node_runtime import declare, guarded, run_node
 from latent_policy_msgs.srv import ExecuteTrajectories, ResetScene, ResetScenes
-from yumi_sim_bridge.simulator import MODES, YumiSim
+from yumi_sim_bridge.simulator import CAMERA_EYE, CAMERA_TARGET, MODES, YumiSim
 
 IMAGE_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
 # Reliable with a deep queue: a motion is a burst of 80 states that a bag must hold completely.
@@ -56,7 +56,12 @@ class YumiSimNode(Node):
                                             'Pace as_motion joint states at 0.1 s per step'))
         self.check_table = bool(declare(self, 'check_table', True,
                                         'Compute the below-table item flag'))
-        self.sim = YumiSim(width=w, height=h, gravity=gravity)
+        eye = declare(self, 'camera_eye', list(CAMERA_EYE),
+                      'Camera position in the world frame [x, y, z] (m)', read_only=True)
+        target = declare(self, 'camera_target', list(CAMERA_TARGET),
+                         'Point the camera looks at [x, y, z] (m)', read_only=True)
+        self.sim = YumiSim(width=w, height=h, gravity=gravity, camera_eye=eye,
+                           camera_target=target)
         self.lock = threading.Lock()  # one pybullet client: one caller at a time
         self.q = np.asarray(contracts.HOME_POSE, dtype=np.float64).copy()
         self.joint_pub = self.create_publisher(JointState, 'joint_states', JOINT_QOS)

@@ -96,10 +96,10 @@ def camera_intrinsics(width: int, height: int) -> np.ndarray:
                      [0.0, 0.0, 1.0]])
 
 
-def camera_pose() -> tuple[np.ndarray, np.ndarray]:
+def camera_pose(eye=CAMERA_EYE, target=CAMERA_TARGET, up=CAMERA_UP
+                ) -> tuple[np.ndarray, np.ndarray]:
     """World pose of the optical frame (z forward, x right, y down): position, quaternion xyzw."""
-    eye, target, up = (np.asarray(v, dtype=np.float64)
-                       for v in (CAMERA_EYE, CAMERA_TARGET, CAMERA_UP))
+    eye, target, up = (np.asarray(v, dtype=np.float64) for v in (eye, target, up))
     z = target - eye
     z /= np.linalg.norm(z)
     x = np.cross(z, up)
@@ -138,12 +138,23 @@ class YumiSim:
         physics_hz: physics mode time step rate; must divide into whole steps per 0.1 s.
         urdf_cache: where to write the generated URDF (default: urdf_model.cache_dir()).
         kinematic_threads: threads of the kinematic execution (results do not depend on it).
+        camera_eye, camera_target: the fixed camera's position and look-at point (world, m);
+            the defaults see the whole task patch unoccluded by the arm at HOME_POSE.
     """
 
     def __init__(self, width: int = DEFAULT_WIDTH, height: int = DEFAULT_HEIGHT,
                  gravity: bool = False, physics_hz: int = PHYSICS_HZ,
-                 urdf_cache: str | None = None, kinematic_threads: int = 1):
+                 urdf_cache: str | None = None, kinematic_threads: int = 1,
+                 camera_eye: Sequence[float] = CAMERA_EYE,
+                 camera_target: Sequence[float] = CAMERA_TARGET):
         self.width, self.height = _check_size(width, height)
+        self.camera_eye = tuple(float(v) for v in camera_eye)
+        self.camera_target = tuple(float(v) for v in camera_target)
+        if len(self.camera_eye) != 3 or len(self.camera_target) != 3 or not all(
+                math.isfinite(v) for v in self.camera_eye + self.camera_target):
+            raise ValueError('camera_eye and camera_target must be 3 finite numbers each')
+        if np.allclose(self.camera_eye, self.camera_target):
+            raise ValueError('camera_eye and camera_target must differ')
         if kinematic_threads < 1:
             raise ValueError(f'kinematic_threads must be >= 1; got {kinematic_threads}')
         self.kinematic_threads = int(kinematic_threads)
@@ -265,7 +276,7 @@ class YumiSim:
         return images, states
 
     def _matrices(self, width: int, height: int) -> tuple[list[float], list[float]]:
-        view = self._bc.computeViewMatrix(CAMERA_EYE, CAMERA_TARGET, CAMERA_UP)
+        view = self._bc.computeViewMatrix(self.camera_eye, self.camera_target, CAMERA_UP)
         proj = self._bc.computeProjectionMatrixFOV(CAMERA_FOV_DEG, width / height, CAMERA_NEAR,
                                                    CAMERA_FAR)
         return view, proj
@@ -290,7 +301,7 @@ class YumiSim:
         k = camera_intrinsics(w, h)
         p = np.zeros((3, 4))
         p[:, :3] = k
-        pos, quat = camera_pose()
+        pos, quat = camera_pose(self.camera_eye, self.camera_target)
         return {
             'width': w, 'height': h, 'frame_id': CAMERA_FRAME_ID,
             'distortion_model': 'plumb_bob', 'd': [0.0] * 5,

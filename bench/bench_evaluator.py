@@ -6,13 +6,14 @@
 - DiP/DiR at the paper's settings for N_alpha = 6, excluding execution (analytic end states);
 - L3 at the paper's settings, excluding execution.
 
-Run:  PYTHONPATH=ros2_ws/src/latent_policy_common:ros2_ws/src/evaluator:tests/evaluator \
-      .venv/bin/python bench/bench_evaluator.py [--pr-size 15000] [--naive-size 15000]
+Run (after `source scripts/env.sh`):
+    python bench/bench_evaluator.py [--pr-size 15000] [--naive-size 15000]
 """
 from __future__ import annotations
 
 import argparse
 import os
+from pathlib import Path
 import sys
 import time
 import tracemalloc
@@ -55,6 +56,8 @@ def main() -> int:
     args = _args()
     for var in ('OPENBLAS_NUM_THREADS', 'OMP_NUM_THREADS', 'MKL_NUM_THREADS'):
         os.environ[var] = str(args.threads)
+    # The analytic test generators live beside the evaluator tests.
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / 'tests' / 'evaluator'))
     from evaluator_synthetic import disentangled_end_states
     import numpy as np
 

@@ -246,7 +246,8 @@ def write_report(folder: Path, profile) -> Path:
     figs = _figures(folder, out, a)
     manifest = read_json(folder / 'manifest.json')
     from latent_campaign.campaign import STAGES
-    stage_rows = [{'stage': s, 'status': manifest['stages'][s]['status'],
+    stage_rows = [{'stage': s, 'status': ('writing this report' if s == 'report' else
+                                          manifest['stages'][s]['status']),
                    'seconds': manifest['stages'][s].get('seconds', math.nan)}
                   for s in STAGES if s in manifest['stages']]
     bags = []

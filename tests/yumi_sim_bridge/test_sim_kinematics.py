@@ -171,3 +171,61 @@ def test_non_finite_value_anywhere_in_a_batch_raises(kin, value):
     traj[650, 3, 40] = value  # in the second chunk, mid-trajectory
     with pytest.raises(ValueError, match='NaN or inf'):
         kinematics.execute_kinematic(kin, traj, threads=2)
+
+
+def test_float32_heights_are_within_the_tolerance_of_float64(kin):
+    # _below_table_at decides by float32 FK unless within _F32_HEIGHT_TOL of the table: the
+    # float32 error must stay well inside that tolerance over (and beyond) the joint range.
+    rng = np.random.default_rng(9)
+    span = contracts.JOINT_UPPER - contracts.JOINT_LOWER
+    qs = rng.uniform(contracts.JOINT_LOWER - 0.1 * span, contracts.JOINT_UPPER + 0.1 * span,
+                     (200_000, 7))
+    exact = kin.tcp_height(qs)
+    fast = kin.tcp_height(qs.astype(np.float32)).astype(np.float64)
+    assert np.abs(fast - exact).max() < kinematics._F32_HEIGHT_TOL / 10
+
+
+def _reference_execution(kin, traj, table_z=contracts.TABLE_TOP_Z):
+    """The contract, step by step (vectorised over items only): final q, status bits."""
+    q = np.broadcast_to(contracts.HOME_POSE, (traj.shape[0], 7)).copy()
+    status = np.zeros(traj.shape[0], dtype=np.uint8)
+    for t in range(contracts.NUM_STEPS):
+        raw = q + traj[:, :, t].astype(np.float64) * contracts.DT
+        q = np.clip(raw, contracts.JOINT_LOWER, contracts.JOINT_UPPER)
+        status[np.any(q != raw, axis=1)] |= kinematics.STATUS_JOINT_LIMIT
+        status[kin.tcp_height(q) < table_z] |= kinematics.STATUS_BELOW_TABLE
+    return q, status
+
+
+def test_mixed_batch_equals_reference_loop(kin):
+    # demonstrations (neither bit), noisy ones near the table, stretched and perturbed ones
+    # (dip below the table, clip, or both) and random velocities, shuffled together
+    from yumi_sim_bridge.demonstrations import DemonstrationPlanner, sample_goals
+    demos, _, _ = DemonstrationPlanner(kin).plan(sample_goals(300, 11))
+    gain = np.linspace(0.9, 2.5, 300, dtype=np.float32)[:, None, None]
+    traj = np.concatenate([demos, demos + _random_velocities(300, 0.05, 12),
+                           demos * gain + _random_velocities(300, 0.5, 13),
+                           _random_velocities(300, 0.4, 14)])
+    traj = traj[np.random.default_rng(15).permutation(traj.shape[0])]
+    res = kinematics.execute_kinematic(kin, traj)
+    q, status = _reference_execution(kin, traj)
+    for bits in (0, 1, 2, 3):  # every outcome occurs
+        assert np.any(status == bits)
+    np.testing.assert_array_equal(res.item_status, status)
+    np.testing.assert_allclose(res.final_positions, q, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(res.end_states, kin.end_states(q), rtol=0, atol=1e-12)
+
+
+def test_table_check_is_exact_at_the_float32_tolerance(kin):
+    # table heights placed on (and within float32 error of) heights the paths actually reach:
+    # the float64 fallback of _below_table_at decides these, as the exhaustive check does
+    traj = _random_velocities(400, 0.1, 15)
+    heights = kin.tcp_height(kinematics.joint_paths(traj))  # (400, 80)
+    lowest = heights.min(axis=1)
+    for table_z in (np.median(lowest), np.quantile(lowest, 0.3)):
+        for offset in (0.0, 1e-12, -1e-12, 3e-7, -3e-7):
+            z = float(table_z + offset)
+            res = kinematics.execute_kinematic(kin, traj, table_z=z)
+            expected = (heights < z).any(axis=1)
+            assert expected.any() and (~expected).any()
+            np.testing.assert_array_equal(res.item_status & 2 > 0, expected)

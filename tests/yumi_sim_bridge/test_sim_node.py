@@ -134,3 +134,30 @@ def test_parameters_load_from_yaml(launch, ros_client, tmp_path):
     ros_client.wait_for_service(cli, 60.0, proc=proc)
     resp = ros_client.call(cli, ResetScene.Request(seed=1))
     assert resp.status == 0 and (resp.image.width, resp.image.height) == (64, 128)
+
+
+def test_camera_published_on_reset_and_on_request(sim, ros_client):
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+    from sensor_msgs.msg import CameraInfo, Image
+    from std_srvs.srv import Trigger
+
+    from latent_policy_msgs.srv import ResetScene
+    proc, c = sim
+    qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+    images, infos = [], []
+    node = ros_client.node
+    node.create_subscription(Image, '/t/camera/image_raw', images.append, qos)
+    node.create_subscription(CameraInfo, '/t/camera/camera_info', infos.append, qos)
+    assert ros_client.spin_until(lambda: node.count_publishers('/t/camera/image_raw') > 0, 10)
+    ros_client.spin_until(lambda: False, 0.5)
+    resp = ros_client.call(c['reset'], ResetScene.Request(seed=4, image_width=64,
+                                                          image_height=48))
+    assert ros_client.spin_until(lambda: images and infos, 10.0)
+    assert np.array_equal(cv.msg_to_image(images[-1]), cv.msg_to_image(resp.image))
+    assert (infos[-1].width, infos[-1].height) == (64, 48) and infos[-1].k[0] > 0
+    trig = node.create_client(Trigger, '/t/publish_camera')
+    ros_client.wait_for_service(trig, 10.0, proc=proc)
+    n = len(images)
+    assert ros_client.call(trig, Trigger.Request()).success
+    assert ros_client.spin_until(lambda: len(images) > n, 10.0)
+    assert (images[-1].width, images[-1].height) == (128, 128)

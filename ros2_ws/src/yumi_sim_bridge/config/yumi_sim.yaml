@@ -10,5 +10,6 @@
     joint_state_rate: 2.0      # Hz, the arm's current configuration on joint_states
     motion_realtime: true      # as_motion executions publish one joint state per 0.1 s
     check_table: true          # compute the below-table item flag (kinematic mode)
+    publish_on_reset: true     # camera/image_raw + camera_info on every reset_scene
     camera_eye: [1.0, -0.15, 0.62]   # m, world frame; sees the whole patch past the arm
     camera_target: [0.31, -0.15, 0.0]

@@ -34,14 +34,22 @@ NUM_PATH_POINTS = contracts.NUM_STEPS + 1  # q_0 (home) .. q_79
 STATUS_JOINT_LIMIT = 1  # item_status bit: a joint was clipped to its position limit
 STATUS_BELOW_TABLE = 2  # item_status bit: the TCP went below the table top at some q_t
 _CHUNK = 512  # trajectories per chunk: keeps the working set in cache
-_CERTIFY_EVERY = 4  # steps between exact TCP-height evaluations of the table check
+_BLOCK = 8 * _CHUNK  # trajectories per thread-pool task (FK of their q_79 in one go)
+_CERTIFY_EVERY = 4  # steps between TCP-height evaluations of the table check
+# Checkpoints q_L of the table check (L = 0, 4, .., 76, 79) and the steps strictly inside each
+# segment between consecutive ones (0 pads segments with fewer steps).
+_SEGMENTS = np.unique(np.r_[np.arange(0, NUM_PATH_POINTS, _CERTIFY_EVERY), contracts.NUM_STEPS])
+_INTERIOR = np.array([[t if t < hi else 0 for t in range(lo + 1, lo + _CERTIFY_EVERY)]
+                      for lo, hi in zip(_SEGMENTS[:-1], _SEGMENTS[1:])])
+_F32_HEIGHT_TOL = 1e-4  # m: bound on |float32 - float64 TCP height| (tested with a margin)
 _FLIP = np.diag([-1.0, 1.0, -1.0])  # Ry(pi): TCP frame <-> grasp frame
 
 
 def _cos_sin(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """cos and sin of a float64 array (numpy; the one place FK takes its trigonometry from).
+    """cos and sin of an array (numpy; the one place FK takes its trigonometry from).
 
-    numpy's float64 cos/sin are scalar libm here (~9 ns per value) and dominate FK.  torch's
+    numpy's float64 cos/sin are scalar libm here (~9-14 ns per value) and dominate FK; its
+    float32 ones are SIMD (~1 ns), which the table check uses (_below_table_at).  torch's
     vectorised kernels are ~10x faster in isolation, but showed intermittent 100x stalls inside
     execute_kinematic on this 2-core machine, so they are not used (README, Execution).
     """
@@ -325,6 +333,22 @@ def _increments(traj: np.ndarray, q0: np.ndarray, out: np.ndarray) -> np.ndarray
     return out
 
 
+def _segment_sums(x: np.ndarray) -> np.ndarray:
+    """Sums of (79, ...) rows over the steps of each segment between _SEGMENTS checkpoints.
+
+    (np.add.reduceat does the same but is ~10x slower on these shapes.)
+    """
+    full = (_SEGMENTS.size - 1) * _CERTIFY_EVERY
+    if full > x.shape[0]:  # the last segment is shorter
+        full -= _CERTIFY_EVERY
+    out = np.empty((_SEGMENTS.size - 1,) + x.shape[1:])
+    k = full // _CERTIFY_EVERY
+    out[:k] = x[:full].reshape((k, _CERTIFY_EVERY) + x.shape[1:]).sum(axis=1)
+    if k < out.shape[0]:
+        out[k] = x[full:].sum(axis=0)
+    return out
+
+
 def _integrate_chunk(traj: np.ndarray, q0: np.ndarray, buf: np.ndarray,
                      weights: np.ndarray | None = None, reach: np.ndarray | None = None
                      ) -> tuple[np.ndarray, np.ndarray]:
@@ -332,15 +356,15 @@ def _integrate_chunk(traj: np.ndarray, q0: np.ndarray, buf: np.ndarray,
 
     Adding the increments in time order is exactly the sequential q_{t+1} = q_t + qdot_t DT.
     Trajectories that leave the limits are clipped by the reflection map (:func:`_reflect`),
-    or step by step where a joint meets both of its limits.  With ``weights`` (79, B), also
-    stores sum_j reach_j |qdot_t,j DT| there.  Raises ValueError on NaN or inf: a
-    non-finite increment makes the unclipped sum at q_79 non-finite.
+    or step by step where a joint meets both of its limits.  With ``weights`` (K, B), also
+    stores there, for each segment k of steps _SEGMENTS[k] <= t < _SEGMENTS[k + 1], the bound
+    sum_t sum_j reach_j |qdot_t,j DT| on how far the TCP can move (_below_table).  Raises
+    ValueError on NaN or inf: a non-finite increment makes the unclipped sum at q_79 non-finite.
     """
-    d = _increments(traj, q0, buf[:, :, :traj.shape[0]])
-    if weights is not None:  # step-length bounds of the table check (_below_table)
-        step = np.abs(d)
-        step[0] = np.abs(traj[:, :, 0].T.astype(np.float64) * contracts.DT)
-        np.einsum('tjb,j->tb', step, reach, out=weights)
+    d = _increments(traj, np.zeros_like(q0), buf[:, :, :traj.shape[0]])
+    if weights is not None:
+        weights[...] = _segment_sums(np.einsum('tjb,j->tb', np.abs(d), reach))
+    d[0] += q0[:, None]
     for t in range(1, d.shape[0]):
         np.add(d[t], d[t - 1], out=d[t])
     if not np.all(np.isfinite(d[-1])):
@@ -364,39 +388,53 @@ def _integrate_chunk(traj: np.ndarray, q0: np.ndarray, buf: np.ndarray,
     return d, clipped
 
 
+def _below_table_at(kin: ArmKinematics, joints: list[np.ndarray],
+                    table_z: float) -> tuple[np.ndarray, np.ndarray]:
+    """Whether the TCP is below ``table_z`` at configurations given per joint (float64).  Exact.
+
+    The heights are computed in float32 (numpy's float32 sin/cos are SIMD, ~15x faster than its
+    scalar float64 ones) and are within _F32_HEIGHT_TOL of the float64 heights; only the
+    configurations closer than that to the table are recomputed in float64, so the decision is
+    the float64 one.  Returns (below, a lower bound on the height), both of the joints' shape.
+    """
+    z = kin.tcp_height_of_joints([q.astype(np.float32) for q in joints[:-1]])
+    z = z.astype(np.float64)
+    below = z < table_z
+    unsure = np.abs(z - table_z) <= _F32_HEIGHT_TOL
+    if np.any(unsure):
+        below[unsure] = kin.tcp_height_of_joints([q[unsure] for q in joints]) < table_z
+    return below, z - _F32_HEIGHT_TOL
+
+
 def _below_table(kin: ArmKinematics, q0_height: float, paths: np.ndarray,
                  weights: np.ndarray, table_z: float) -> np.ndarray:
     """Whether the TCP is below ``table_z`` at any q_1..q_79 of (79, 7, B) paths.  Exact.
 
-    ``weights`` (79, B) bounds how far the TCP can move in each step: w_t = sum_j reach_j
-    |qdot_t,j| DT (ArmKinematics.reach; clipping only shortens a step).  The TCP height is
-    computed exactly at checkpoints every _CERTIFY_EVERY steps (and q_0, q_79); a step t between
-    checkpoints L < t < R is certified above the table when
-    max(z_L - sum_{L<=s<t} w_s, z_R - sum_{t<=s<R} w_s) >= table_z.  Only uncertified steps are
-    evaluated exactly, so the result equals the exhaustive check at a fraction of its cost.
+    The TCP height is evaluated (:func:`_below_table_at`, which also gives lower bounds z) at the
+    checkpoints q_L, L in _SEGMENTS.  ``weights`` (K, B) holds W, the bound on how far the TCP
+    can move between consecutive checkpoints L < R (_integrate_chunk; clipping only shortens a
+    step).  A q_t with L < t < R is within C of q_L and W - C of q_R for some 0 <= C <= W, so
+    its height is at least max(z_L - C, z_R - W + C) >= (z_L + z_R - W) / 2: a segment where
+    that is above the table needs no more work; the configurations inside the other segments are
+    evaluated.  The result equals the exhaustive check at a fraction of its cost.
     """
-    steps, _, b = paths.shape
-    ck = np.unique(np.r_[np.arange(0, steps + 1, _CERTIFY_EVERY), steps])
-    zc = np.empty((ck.size, b))
+    b = paths.shape[2]
+    zc = np.empty((_SEGMENTS.size, b))
     zc[0] = q0_height
-    sub = paths[ck[1:] - 1]
-    zc[1:] = kin.tcp_height_of_joints([sub[:, j] for j in range(contracts.NUM_JOINTS)])
-    below = np.any(zc[1:] < table_z, axis=0)
-    # travelled-distance bound C_t = sum_{s<t} w_s, inflated for rounding
-    travel = np.zeros((steps + 1, b))
-    np.cumsum(weights, axis=0, out=travel[1:])
-    travel *= 1.0 + 1e-9
-    left = np.searchsorted(ck, np.arange(steps + 1), side='right') - 1
-    right = np.minimum(left + 1, ck.size - 1)
-    from_left = zc[left] - (travel - travel[ck[left]])
-    from_right = zc[right] - (travel[ck[right]] - travel)
-    todo = np.maximum(from_left, from_right) < table_z + 1e-9
-    todo[ck] = False
-    todo &= ~below[None, :]
+    sub = paths[_SEGMENTS[1:] - 1]
+    below_ck, zc[1:] = _below_table_at(
+        kin, [sub[:, j] for j in range(contracts.NUM_JOINTS)], table_z)
+    below = np.any(below_ck, axis=0)
+    # inflated for the rounding of the weights
+    bound = 0.5 * (zc[:-1] + zc[1:] - weights * (1.0 + 1e-9))
+    todo = (bound < table_z + 1e-9) & ~below[None, :]
     if np.any(todo):
-        rows, cols = np.nonzero(todo)
-        heights = kin.tcp_height(paths[rows - 1, :, cols])
-        below[cols[heights < table_z]] = True
+        segs, cols = np.nonzero(todo)
+        rows, cols = _INTERIOR[segs].ravel(), np.repeat(cols, _INTERIOR.shape[1])
+        keep = rows > 0  # segments shorter than _CERTIFY_EVERY: padding
+        q = paths[rows[keep] - 1, :, cols[keep]]
+        hit, _ = _below_table_at(kin, [q[:, j] for j in range(contracts.NUM_JOINTS)], table_z)
+        below[cols[keep][hit]] = True
     return below
 
 
@@ -408,9 +446,10 @@ def execute_kinematic(kin: ArmKinematics, trajectories: np.ndarray,
     q_{t+1} = clip(q_t + qdot_t * DT, JOINT_LOWER, JOINT_UPPER) (DESIGN.md "Execution"), end
     state from FK of q_79.  ``check_table`` sets STATUS_BELOW_TABLE when the TCP is below
     ``table_z`` at any q_t (exact, by checkpoints and a travelled-distance bound:
-    :func:`_below_table`).  ``threads`` > 1 runs chunks in a thread pool (results identical).
-    Everything (integration, clipping, FK of q_79, table check) runs per chunk of _CHUNK
-    trajectories, so the working set stays in cache.
+    :func:`_below_table`).  ``threads`` > 1 runs blocks in a thread pool (results identical).
+    Integration, clipping and the table check run per chunk of _CHUNK trajectories, so the
+    working set stays in cache; FK of q_79 runs per block of _BLOCK, so that numpy's per-call
+    overhead is small against its arrays.
     """
     traj = _check_batch_shape(trajectories)  # NaN/inf: found by the integration
     if threads < 1:
@@ -421,30 +460,32 @@ def execute_kinematic(kin: ArmKinematics, trajectories: np.ndarray,
     final = np.empty((n, contracts.NUM_JOINTS))
     ends = np.empty((n, contracts.END_STATE_DIM))
     status = np.zeros(n, dtype=np.uint8)
-    starts = list(range(0, n, _CHUNK))
+    starts = list(range(0, n, _BLOCK))
     local = threading.local()
 
-    def run(start: int) -> None:
+    def run(block_start: int) -> None:
         buf = getattr(local, 'buf', None)
         if buf is None:
             b = min(n, _CHUNK)
             buf = local.buf = np.empty((contracts.NUM_STEPS, contracts.NUM_JOINTS, b))
-            local.weights = np.empty((contracts.NUM_STEPS, b))
-        sl = slice(start, min(start + _CHUNK, n))
-        weights = local.weights[:, :sl.stop - sl.start] if check_table else None
-        paths, clipped = _integrate_chunk(traj[sl], q0, buf, weights, kin.reach)
-        final[sl] = paths[-1].T
-        ends[sl] = kin.end_states(final[sl])
-        flags = clipped.astype(np.uint8) * STATUS_JOINT_LIMIT
-        if check_table:
-            below = _below_table(kin, q0_height, paths, weights, table_z)
-            flags |= below.astype(np.uint8) * STATUS_BELOW_TABLE
-        status[sl] = flags
+            local.weights = np.empty((_SEGMENTS.size - 1, b))
+        block_stop = min(block_start + _BLOCK, n)
+        for start in range(block_start, block_stop, _CHUNK):
+            sl = slice(start, min(start + _CHUNK, block_stop))
+            weights = local.weights[:, :sl.stop - sl.start] if check_table else None
+            paths, clipped = _integrate_chunk(traj[sl], q0, buf, weights, kin.reach)
+            final[sl] = paths[-1].T
+            flags = clipped.astype(np.uint8) * STATUS_JOINT_LIMIT
+            if check_table:
+                below = _below_table(kin, q0_height, paths, weights, table_z)
+                flags |= below.astype(np.uint8) * STATUS_BELOW_TABLE
+            status[sl] = flags
+        ends[block_start:block_stop] = kin.end_states(final[block_start:block_stop])
 
     if threads == 1 or len(starts) == 1:
         for start in starts:
             run(start)
-    else:  # numpy releases the GIL inside its loops: chunks run in parallel
+    else:  # numpy releases the GIL inside its loops: blocks run in parallel
         with ThreadPoolExecutor(max_workers=threads) as pool:
             list(pool.map(run, starts))
     return KinematicResult(final_positions=final, end_states=ends, item_status=status)

@@ -8,8 +8,11 @@ Services (relative names):
                         also publishes the arm's configuration at every 0.1 s step
 Topics:
   joint_states          sensor_msgs/JointState, right arm in chain order, at joint_state_rate
-  camera/image_raw      sensor_msgs/Image (rgb8), on reset when publish_image is set
+  camera/image_raw      sensor_msgs/Image (rgb8), on every reset_scene (publish_on_reset, or
+                        the request's publish_image) and on request (publish_camera)
   camera/camera_info    sensor_msgs/CameraInfo, with every image
+Service publish_camera (std_srvs/Trigger) renders the current scene and publishes it.
+Batched reset_scenes returns its images in the response and publishes none.
 Malformed requests get STATUS_INVALID_REQUEST and the reason; the node keeps serving.
 """
 from __future__ import annotations
@@ -22,6 +25,7 @@ from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import CameraInfo, Image, JointState
+from std_srvs.srv import Trigger
 
 from latent_policy_common import contracts
 from latent_policy_common import conversions as cv
@@ -56,6 +60,8 @@ class YumiSimNode(Node):
                                             'Pace as_motion joint states at 0.1 s per step'))
         self.check_table = bool(declare(self, 'check_table', True,
                                         'Compute the below-table item flag'))
+        self.publish_on_reset = bool(declare(self, 'publish_on_reset', True,
+                                             'Publish the camera image on every reset_scene'))
         eye = declare(self, 'camera_eye', list(CAMERA_EYE),
                       'Camera position in the world frame [x, y, z] (m)', read_only=True)
         target = declare(self, 'camera_target', list(CAMERA_TARGET),
@@ -71,6 +77,8 @@ class YumiSimNode(Node):
         self.create_service(ResetScene, 'reset_scene', guarded(self, self.on_reset),
                             callback_group=group)
         self.create_service(ResetScenes, 'reset_scenes', guarded(self, self.on_reset_scenes),
+                            callback_group=group)
+        self.create_service(Trigger, 'publish_camera', guarded(self, self.on_publish_camera),
                             callback_group=group)
         self.create_service(ExecuteTrajectories, 'execute_trajectories',
                             guarded(self, self.on_execute),
@@ -115,9 +123,16 @@ class YumiSimNode(Node):
          p.orientation.w) = (float(v) for v in quat)
         resp.task_state = cv.array_to_pose2d(z)
         resp.joint_state = cv.joint_state_msg(self.q)
-        if req.publish_image:
+        if req.publish_image or self.publish_on_reset:
             self.publish_image(img, img.shape[1], img.shape[0])
         resp.status = R.STATUS_OK
+        return resp
+
+    def on_publish_camera(self, req, resp):
+        with self.lock:
+            img = self.sim.render()
+        self.publish_image(img, img.shape[1], img.shape[0])
+        resp.success, resp.message = True, f'published {img.shape[1]}x{img.shape[0]} image'
         return resp
 
     def on_reset_scenes(self, req, resp):

@@ -60,7 +60,6 @@ def test_every_interface_is_tested():
 
 
 def test_round_trip_between_processes(launch, ros_client):
-    import rclpy
     from rclpy.action import ActionClient
     from rclpy.qos import QoSProfile, ReliabilityPolicy
 
@@ -112,8 +111,7 @@ def test_round_trip_between_processes(launch, ros_client):
         ros_client.spin_until(lambda: bool(feedback), 5.0)
         assert feedback and feedback[0] == filled(act.Feedback, seed + 1), name
     assert peer.alive()
-    assert peer.stop() == 0 or peer.returncode in (0, -2), peer.output()
-    del rclpy
+    assert peer.stop() == 0, peer.output()  # SIGINT: a clean shutdown
 
 
 @pytest.mark.parametrize('kind', ['msg', 'srv', 'action'])

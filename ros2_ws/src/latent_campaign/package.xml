@@ -17,6 +17,11 @@
   <exec_depend>python3-matplotlib</exec_depend>
   <exec_depend>std_srvs</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
+  <!-- the stages run these packages' nodes and CLIs; analysis uses the evaluator core -->
+  <exec_depend>yumi_sim_bridge</exec_depend>
+  <exec_depend>generative_models</exec_depend>
+  <exec_depend>em_trainer</exec_depend>
+  <exec_depend>evaluator</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
 

@@ -3,6 +3,12 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
 
+from evaluator.settings import EvaluationSettings
+from generative_models.grid import PAPER_GRID, QUICK_IDS
+
+# The paper's evaluation settings have one home: the evaluator's EvaluationSettings defaults.
+_EVAL = EvaluationSettings()
+
 
 @dataclass(frozen=True)
 class Profile:
@@ -13,24 +19,23 @@ class Profile:
     # 1. demonstrations
     dataset_size: int = 15750
     # 2. generative models: grid ids (generative_models.grid) and epochs per family
-    models: tuple[str, ...] = tuple(f'VAE{i}' for i in range(1, 10)) + tuple(
-        f'GAN{i}' for i in range(1, 10))
+    models: tuple[str, ...] = tuple(spec.model_id for spec in PAPER_GRID)
     vae_epochs: int = 10000
     gan_epochs: int = 1000
     batch_size: int = 256
     # 3. evaluation (Appendix A / Section 6.3)
-    gamma: float = 15.0
-    num_interventions: int = 5
-    samples_per_intervention: int = 200
-    resamples: int = 10
-    permutations: int = 100
-    eta: float = 0.001
-    l3_anchors: int = 50
-    l3_points: int = 500
-    l3_train: int = 350
-    l3_epsilon: float = 0.2
-    pr_samples: int = 15000
-    pr_k: int = 3
+    gamma: float = _EVAL.mmd_gamma
+    num_interventions: int = _EVAL.interventions
+    samples_per_intervention: int = _EVAL.samples_per_intervention
+    resamples: int = _EVAL.resamples
+    permutations: int = _EVAL.permutations
+    eta: float = _EVAL.significance
+    l3_anchors: int = _EVAL.l3_anchors
+    l3_points: int = _EVAL.l3_points
+    l3_train: int = _EVAL.l3_train
+    l3_epsilon: float = _EVAL.l3_epsilon
+    pr_samples: int = _EVAL.pr_samples
+    pr_k: int = _EVAL.pr_k
     # 4./5. EM policy training (Algorithm 1) and the trajectory-space baseline
     policy_seeds: tuple[int, ...] = (0, 1, 2)
     em_iterations: int = 50
@@ -46,13 +51,13 @@ PAPER = Profile(name='paper')
 
 QUICK = replace(
     PAPER, name='quick', dataset_size=2000,
-    models=('VAE1', 'VAE5', 'VAE9', 'GAN1', 'GAN5', 'GAN9'),
-    vae_epochs=150, gan_epochs=60, samples_per_intervention=100, resamples=2, l3_anchors=20,
+    models=tuple(QUICK_IDS),
+    vae_epochs=150, gan_epochs=200, samples_per_intervention=100, resamples=2, l3_anchors=20,
     l3_points=200, l3_train=140, pr_samples=2000, policy_seeds=(0,), em_iterations=25,
     em_batch_size=48)
 
 TINY = replace(
-    QUICK, name='tiny', dataset_size=400, models=('VAE1', 'VAE5', 'VAE9', 'GAN1', 'GAN5', 'GAN9'),
+    QUICK, name='tiny', dataset_size=400,
     vae_epochs=10, gan_epochs=5, samples_per_intervention=30, resamples=1, permutations=50,
     l3_anchors=5, l3_points=60, l3_train=40, pr_samples=300, em_iterations=3, em_batch_size=16)
 

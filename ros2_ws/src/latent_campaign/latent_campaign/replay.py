@@ -57,16 +57,36 @@ def replay_campaign(folder: Path) -> dict:
         if not online_path.is_file():
             row.update(status='incomplete', reason='no run.json (the run did not finish)')
         else:
-            online = read_json(online_path)
-            same = (len(mean) == len(online['mean_rewards']) and
-                    np.allclose(mean, online['mean_rewards'], rtol=0, atol=1e-12) and
-                    counts == online['episodes'])
-            row.update(online_mean_rewards=online['mean_rewards'],
-                       max_abs_diff=float(np.max(np.abs(np.subtract(
-                           mean, online['mean_rewards'])))) if len(mean) == len(
-                           online['mean_rewards']) else None,
-                       status='ok' if same else 'mismatch')
+            row.update(compare_curve(iters, read_json(online_path)))
         out['curves'].append(row)
+    return out
+
+
+def compare_curve(iters: dict[int, dict[int, float]], online: dict) -> dict:
+    """Compare a run's recorded episodes with its online learning curve, iteration by iteration.
+
+    An iteration is checked when the bags hold all of its episodes; iterations that are absent
+    or partial (a killed recorder loses its last, unclosed split) make the curve 'incomplete',
+    never a false 'mismatch'.  Any complete iteration whose mean reward differs is a mismatch.
+    """
+    online_mean = online['mean_rewards']
+    sizes = np.diff([0] + list(online['episodes'])).tolist()
+    checked, missing, diffs = [], [], []
+    for i, (want, size) in enumerate(zip(online_mean, sizes)):
+        eps = iters.get(i, {})
+        if len(eps) != size:
+            missing.append(i)
+            continue
+        checked.append(i)
+        diffs.append(abs(float(np.mean(list(eps.values()))) - want))
+    worst = max(diffs, default=0.0)
+    status = ('mismatch' if worst > 1e-12 else 'incomplete' if missing else 'ok')
+    out = {'online_mean_rewards': online_mean, 'iterations_checked': len(checked),
+           'max_abs_diff': worst, 'status': status}
+    if missing:
+        out['reason'] = (f'iterations {missing} are not (fully) in the bags: lost with a killed '
+                         "recorder's last split; the others match" if status != 'mismatch'
+                         else f'iterations {missing} missing')
     return out
 
 

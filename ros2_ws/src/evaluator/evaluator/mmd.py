@@ -119,14 +119,20 @@ def null_quantile(null: np.ndarray, eta: float) -> np.ndarray:
     return np.quantile(null, 1.0 - eta, axis=-1)
 
 
-def mmd2_unbiased(x: np.ndarray, y: np.ndarray, gamma: float) -> float:
-    """Unbiased squared MMD between (m, d) and (n, d) samples (Lemma 6 of Gretton et al.)."""
+def _check_pair(x, y, gamma: float) -> tuple[np.ndarray, np.ndarray]:
+    """Validated (m, d) and (n, d) sample arrays of one MMD comparison."""
     xa = _as_samples(x, 'x')
     ya = _as_samples(y, 'y')
     if xa.shape[1] != ya.shape[1]:
         raise ValueError(f'x and y dimensions differ: {xa.shape[1]} vs {ya.shape[1]}')
     if gamma <= 0:
         raise ValueError(f'gamma must be > 0, got {gamma}')
+    return xa, ya
+
+
+def mmd2_unbiased(x: np.ndarray, y: np.ndarray, gamma: float) -> float:
+    """Unbiased squared MMD between (m, d) and (n, d) samples (Lemma 6 of Gretton et al.)."""
+    xa, ya = _check_pair(x, y, gamma)
     z = np.concatenate([xa, ya])[None]
     members = split_members(xa.shape[0], ya.shape[0], None)[None]
     return float(mmd2_from_kernel(pooled_kernel(z, gamma), members)[0, 0])
@@ -142,12 +148,7 @@ def mmd_permutation_test(x: np.ndarray, y: np.ndarray, gamma: float, permutation
     returns the statistic, the (1 - eta) quantile of the null as critical value, and the p-value
     (1 + #{null >= statistic}) / (1 + B).  Pass a Generator or a seed (one is required).
     """
-    xa = _as_samples(x, 'x')
-    ya = _as_samples(y, 'y')
-    if xa.shape[1] != ya.shape[1]:
-        raise ValueError(f'x and y dimensions differ: {xa.shape[1]} vs {ya.shape[1]}')
-    if gamma <= 0:
-        raise ValueError(f'gamma must be > 0, got {gamma}')
+    xa, ya = _check_pair(x, y, gamma)
     if permutations < 1:
         raise ValueError(f'permutations must be >= 1, got {permutations}')
     if not 0.0 < eta < 1.0:

@@ -113,6 +113,19 @@ def test_infogan_scaler_round_trip(small_ds):
         MinMaxScaler.from_dict({'kind': 'other'})
 
 
+def test_infogan_scaler_gives_constant_elements_back(small_ds):
+    """Whatever a generator outputs on an element that is constant over the data (the zero
+    padding), unscaling returns the constant: the inverse of a zero-range min/max map."""
+    x = small_ds.trajectories
+    sc = MinMaxScaler.fit(x)
+    padded = x.max(axis=0) == x.min(axis=0)
+    noise = np.random.default_rng(0).uniform(-1, 1, size=(8,) + x.shape[1:])
+    out = sc.inverse_transform(noise)
+    assert np.all(out[:, padded] == x[0][padded])
+    free = ~padded
+    assert np.all(np.abs(out[:, free] - sc.center[free]) <= sc.half_range[free] + 1e-6)
+
+
 def test_trained_infogan_stores_scaler_and_unscales(models_dir, small_ds):
     m = load_model('GAN2', models_dir)
     sc = MinMaxScaler.from_dict(m.spec['scaler'])

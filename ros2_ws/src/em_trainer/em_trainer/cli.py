@@ -18,12 +18,15 @@ BASELINE_INIT_STD = 0.5
 
 
 def make_config(method: str, seed: int, iterations: int, batch_size: int, reward_target: float,
-                latent_dim: int = 3, prior: str = 'normal', overrides: dict | None = None):
-    """The EMConfig of one run, shared by this CLI and the em_trainer node."""
+                latent_dim: int = 3, prior: str = 'normal', overrides: dict | None = None,
+                em_config: str = ''):
+    """The EMConfig of one run, shared by this CLI and the em_trainer node; ``em_config``
+    names a configuration of em.em_config_overrides ('tuned' default, 'paper')."""
     from em_trainer.baseline import trajectory_space_config
-    from em_trainer.em import METHOD_TRAJECTORY_SPACE, EMConfig
+    from em_trainer.em import METHOD_TRAJECTORY_SPACE, EMConfig, em_config_overrides
     cfg = EMConfig(seed=seed, iterations=iterations, batch_size=batch_size,
-                   latent_dim=latent_dim, prior=prior, reward_target=reward_target)
+                   latent_dim=latent_dim, prior=prior, reward_target=reward_target,
+                   **em_config_overrides(em_config, batch_size))
     if method == METHOD_TRAJECTORY_SPACE:
         cfg = trajectory_space_config(cfg, init_std=BASELINE_INIT_STD)
     elif method != cfg.method:
@@ -34,7 +37,7 @@ def make_config(method: str, seed: int, iterations: int, batch_size: int, reward
 def build_config(args, latent_dim: int, prior: str):
     return make_config(args.method, args.seed, args.iterations, args.batch_size,
                        args.reward_target, latent_dim, prior,
-                       json.loads(args.config) if args.config else None)
+                       json.loads(args.config) if args.config else None, args.em_config)
 
 
 def main(argv=None) -> int:
@@ -46,6 +49,9 @@ def main(argv=None) -> int:
     ap.add_argument('--iterations', type=int, default=20)
     ap.add_argument('--batch-size', type=int, default=64)
     ap.add_argument('--reward-target', type=float, default=0.6)
+    ap.add_argument('--em-config', choices=('tuned', 'paper'), default='tuned',
+                    help="'tuned' (defaults tuned on the grid models) or 'paper' (eqs. 8/9 "
+                         'as written: KL weight 1, raw advantage, current-batch M-step)')
     ap.add_argument('--config', help='JSON object of further EMConfig fields')
     ap.add_argument('--threads', type=int, default=1)
     ap.add_argument('--output', required=True, help='run folder (resumed when it exists)')

@@ -205,6 +205,30 @@ class EMConfig:
         return cls(**d)
 
 
+# Named EM configurations (the TrainPolicy goal's ``em_config``, train_policy --em-config).
+EM_CONFIG_TUNED = 'tuned'
+EM_CONFIG_PAPER = 'paper'
+
+
+def em_config_overrides(name: str, batch_size: int) -> dict[str, Any]:
+    """EMConfig field overrides of a named configuration.
+
+    - ``'tuned'`` (default, ``''`` too): the EMConfig defaults, tuned on the grid models of the
+      pybullet task (kl_coef 0.5, standardised advantages, a hard 1-nat E-step trust region,
+      a 512-scene M-step buffer; bench/bench_em.py).
+    - ``'paper'``: eqs. (8) and (9) as written: KL weight 1, raw advantage A = r - V(z), no
+      hard trust region (the KL term of eq. (8) is the only one), and an M-step on the
+      current batch only (Algorithm 1).
+    """
+    if name in ('', EM_CONFIG_TUNED):
+        return {}
+    if name == EM_CONFIG_PAPER:
+        return {'kl_coef': 1.0, 'normalize_advantages': False, 'e_kl_limit': None,
+                'm_buffer_size': int(batch_size)}
+    raise ValueError(f'unknown em_config {name!r}; expected {EM_CONFIG_TUNED!r} or '
+                     f'{EM_CONFIG_PAPER!r}')
+
+
 @dataclass
 class IterationLog:
     """Per-iteration figures (one line of log.jsonl; what the node sends as feedback)."""

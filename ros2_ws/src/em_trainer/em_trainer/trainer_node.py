@@ -166,12 +166,14 @@ class EMTrainerNode(Node):
                 model_id = sel.info.model_id
             config = make_config(method, int(goal.seed), int(goal.iterations),
                                  int(goal.batch_size), float(goal.reward_target),
-                                 latent_dim, prior)
+                                 latent_dim, prior, em_config=goal.em_config)
         except PeerUnavailableError as e:
             return finish(R.STATUS_PEER_UNAVAILABLE, str(e))
         except ValueError as e:
             return finish(R.STATUS_INVALID_GOAL, str(e))
-        run_id = f'{model_id or "baseline"}/{goal.seed}'
+        # A run with a non-default EM configuration gets its own id (and campaign folder).
+        suffix = f'_{goal.em_config}_em' if goal.em_config not in ('', 'tuned') else ''
+        run_id = f'{model_id or "baseline"}{suffix}/{goal.seed}'
         env = RosEnvironment(self, model_id)
         t0 = time.monotonic()
 

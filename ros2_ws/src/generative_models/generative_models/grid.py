@@ -107,8 +107,8 @@ def get_spec(model_id: str) -> ModelSpec:
 
 
 def grid(profile: str) -> tuple[ModelSpec, ...]:
-    """The specs a profile trains: all 18 for 'paper', QUICK_IDS for 'quick'."""
-    if profile == 'paper':
+    """The specs a profile trains: all 18 for 'paper' and 'study', QUICK_IDS for 'quick'."""
+    if profile in ('paper', 'study'):
         return PAPER_GRID
     if profile == 'quick':
         return tuple(_BY_ID[i] for i in QUICK_IDS)
@@ -179,6 +179,18 @@ PROFILES: dict[str, dict[str, TrainConfig]] = {
         FAMILY_INFOGAN: TrainConfig(epochs=1000, lr=2e-4, adam_betas=(0.5, 0.999),
                                     checkpoint_every=20),
     },
+    # Study profile (all 18 models on 15750 demonstrations within the 3-hour study on 2 CPU
+    # cores), from probe runs on the study's data set: VAE1 (N_alpha 2, threshold 1.5, the
+    # slowest to reach its threshold) froze beta at epoch 74 with lr 1e-3 and growth 1.1 and
+    # held KL 1.48-1.51 to epoch 120, so 140 epochs leave every threshold time to freeze and
+    # hold.  InfoGAN (GAN5) after 60 epochs: lr 5e-4 put its samples nearer the data (median
+    # nearest-demonstration distance 0.36 vs 0.43 for 2e-4 after 100 epochs; precision and
+    # recall above 0); 150 epochs.  The report plots every model's training curves.
+    'study': {
+        FAMILY_VAE: TrainConfig(epochs=140, lr=1e-3, beta_growth=1.1, checkpoint_every=10),
+        FAMILY_INFOGAN: TrainConfig(epochs=150, lr=5e-4, adam_betas=(0.5, 0.999),
+                                    checkpoint_every=10),
+    },
     'quick': {
         FAMILY_VAE: TrainConfig(epochs=150, lr=1e-3, beta_growth=1.1, checkpoint_every=10),
         FAMILY_INFOGAN: TrainConfig(epochs=200, lr=2e-4, adam_betas=(0.5, 0.999),
@@ -188,7 +200,7 @@ PROFILES: dict[str, dict[str, TrainConfig]] = {
 
 
 def profile_config(profile: str, family: str) -> TrainConfig:
-    """The TrainConfig of ``family`` under ``profile`` ('quick' or 'paper')."""
+    """The TrainConfig of ``family`` under ``profile`` (a key of PROFILES)."""
     if profile not in PROFILES:
         raise ValueError(f'unknown profile {profile!r}; expected one of {tuple(PROFILES)}')
     if family not in FAMILIES:

@@ -49,7 +49,16 @@ class MinMaxScaler:
         self.data_max = hi
         half = 0.5 * (hi - lo)
         self.center = 0.5 * (hi + lo)
-        self.half_range = np.where(half < _MIN_HALF_RANGE, 1.0, half)
+        # An element that is constant over the data set (e.g. the zero padding after a
+        # demonstration's last active step) has no range to scale: the forward map sends it to
+        # 0 (dividing by 1 instead of 0), and the inverse map -- the limit of
+        # x = center + y * half_range as the range shrinks to 0 -- gives the constant back
+        # whatever the generator outputs there.  Unscaling such elements by 1 instead turned
+        # the generator's residual noise in [-1, 1] into rad/s (+-0.06 rad/s over the padding
+        # of every InfoGAN sample, 80x the demonstrations' roughness).
+        constant = half < _MIN_HALF_RANGE
+        self.half_range = np.where(constant, 1.0, half)
+        self.inverse_half_range = np.where(constant, 0.0, half)
 
     @classmethod
     def fit(cls, trajectories: np.ndarray) -> MinMaxScaler:
@@ -62,12 +71,13 @@ class MinMaxScaler:
 
     def inverse_transform(self, scaled: np.ndarray) -> np.ndarray:
         arr = np.asarray(scaled, dtype=np.float64)
-        return (arr * self.half_range + self.center).astype(np.float32)
+        return (arr * self.inverse_half_range + self.center).astype(np.float32)
 
     def torch_params(self, device: torch.device | str) -> tuple[torch.Tensor, torch.Tensor]:
-        """(center, half_range) as float32 tensors (7, 79) on ``device`` for batched unscaling."""
+        """(center, inverse half range) as float32 tensors (7, 79) on ``device`` for batched
+        unscaling (x = y * half + center; half = 0 on constant elements)."""
         return (torch.as_tensor(self.center, dtype=torch.float32, device=device),
-                torch.as_tensor(self.half_range, dtype=torch.float32, device=device))
+                torch.as_tensor(self.inverse_half_range, dtype=torch.float32, device=device))
 
     def to_dict(self) -> dict[str, Any]:
         return {'kind': SCALER_KIND, 'data_min': self.data_min.ravel().tolist(),

@@ -355,8 +355,8 @@ def _parser() -> argparse.ArgumentParser:
                     'into OUTPUT/<model_id>/; an interrupted training resumes when rerun.')
     p.add_argument('--dataset', required=True, help='demonstration data set folder')
     p.add_argument('--model', nargs='+', metavar='ID',
-                   help="grid ids (VAE1..VAE9, GAN1..GAN9), or 'quick' / 'paper' for the "
-                        "profile's whole grid; omit to give --family etc. instead")
+                   help='grid ids (VAE1..VAE9, GAN1..GAN9), or a profile name (quick, study, '
+                        "paper) for the profile's whole grid; omit to give --family etc. instead")
     p.add_argument('--family', choices=grid_mod.FAMILIES)
     p.add_argument('--latent-dim', type=int, help='N_alpha (explicit spec)')
     p.add_argument('--kl-threshold', type=float, help='beta-VAE KL threshold (explicit spec)')

@@ -1,17 +1,20 @@
 """campaign: the whole study of the paper's Section 6 as a graph of node processes.
 
-Stages (each resumable; a finished stage is never redone, a finished item inside a stage is
-skipped when the stage is re-run):
+Stages (latent_campaign.stages; each resumable: a finished stage is never redone, a finished
+item inside a stage is skipped when the stage is re-run):
 
 1. dataset     demonstration data set (``build_demonstrations``, the simulator core)
-2. models      the profile's generative models (``train_generative_model``, 2 jobs at a time)
+2. models      the profile's generative models (``train_generative_model``, --jobs at a time)
 3. evaluation  every model scored by the ``evaluator`` node over the graph (DiP/DiR, L3,
                precision/recall); bag ``bags/evaluation_<k>``
-4. policies    EM policy training for every model x seed through the ``em_trainer`` node;
+4. policies    EM policy training for every model x seed through ``em_trainer`` nodes (--jobs
+               policy workers, each a simulator + generator + trainer of its own);
                bag ``bags/policies_<k>`` (episodes, joint states, camera)
-5. baseline    the trajectory-space baseline on the same episode budget; bag ``bags/baseline_<k>``
-6. analysis    Pearson R with p-values and ARD per family and combined (Tables 3, 4, 6)
-7. report      markdown + CSV + PNG in ``report/``
+5. baseline    the trajectory-space baseline (``baseline_iterations``); bag ``bags/baseline_<k>``
+6. faithful_em EM with eqs. (8)/(9) as written (em_config 'paper') for ``faithful_seeds``
+7. analysis    Pearson R with p-values and ARD per family and combined (Tables 3, 4, 6),
+               the findings and the prediction of the label before training
+8. report      markdown + CSV + PNG in ``report/``
 
     campaign --profile quick --output runs/quick        (the README's main job)
     campaign --profile paper --output runs/paper        (the paper's sizes; GPU when present)
@@ -25,10 +28,12 @@ from concurrent.futures import ThreadPoolExecutor
 import logging
 import os
 from pathlib import Path
+import queue
 import shutil
 import subprocess
 import sys
 import time
+import traceback
 import zlib
 
 from tqdm import tqdm
@@ -36,11 +41,11 @@ from tqdm import tqdm
 from latent_campaign.manifest import DONE, Manifest
 from latent_campaign.processes import executable_path, share_file
 from latent_campaign.profiles import PROFILES, Profile
+from latent_campaign.stages import STAGES
 from latent_policy_common.files import read_json, write_json
 
 log = logging.getLogger('campaign')
 
-STAGES = ('dataset', 'models', 'evaluation', 'policies', 'baseline', 'analysis', 'report')
 EVAL_TOPICS = ('evaluation_samples', 'metrics', 'model_info')
 POLICY_TOPICS = ('episodes', 'joint_states', 'camera/image_raw', 'camera/camera_info',
                  'model_info')
@@ -74,8 +79,10 @@ class Campaign:
     def metrics_path(self, model_id: str) -> Path:
         return self.folder / 'metrics' / f'{model_id}.json'
 
-    def policy_dir(self, model_id: str, seed: int) -> Path:
-        return self.folder / 'policies' / model_id / str(seed)
+    def policy_dir(self, run_name: str, seed: int) -> Path:
+        """policies/<run_name>/<seed>/: run_name is the model id, 'baseline', or
+        '<model id>_paper_em' for the faithful-EM comparison (the trainer's run id)."""
+        return self.folder / 'policies' / run_name / str(seed)
 
     def new_bag(self, stage: str) -> Path:
         """A fresh bag per attempt: a killed attempt's bag stays as it was left."""
@@ -104,6 +111,8 @@ class Campaign:
                     info = getattr(self, f'stage_{stage}')() or {}
                 except (StageError, RuntimeError, TimeoutError, OSError, ValueError) as e:
                     self.manifest.fail(stage, time.monotonic() - t0, f'{type(e).__name__}: {e}')
+                    with open(self.logs / 'campaign.log', 'a') as f:
+                        f.write(f'stage {stage} failed:\n{traceback.format_exc()}\n')
                     overall.write(f'[campaign] stage {stage} FAILED: {e}\n'
                                   f'[campaign] finished stages are kept; re-run the same '
                                   f'command to resume at {stage} (logs in {self.logs})')
@@ -143,6 +152,26 @@ class Campaign:
             g.add('em_trainer', 'em_trainer', 'em_trainer', {'device': self.device})
             self._graph = g
         return self._graph
+
+    def policy_workers(self) -> list[str]:
+        """Sub-namespaces of the policy workers ('' = the main graph's trainer): ``--jobs``
+        of them, each with a simulator, generator and trainer of its own, so ``--jobs`` policy
+        runs train at once.  A run's numbers do not depend on the worker that trains it."""
+        g = self.graph()
+        workers = ['']
+        for k in range(1, max(1, self.jobs)):
+            ns = f'w{k}'
+            g.add(f'yumi_sim_{ns}', 'yumi_sim_bridge', 'yumi_sim',
+                  {'execution_mode': self.profile.execution_mode, 'seed': self.profile.seed},
+                  params_file=share_file('yumi_sim_bridge', 'config/yumi_sim.yaml'),
+                  sub_namespace=ns)
+            g.add(f'trajectory_generator_{ns}', 'generative_models', 'trajectory_generator',
+                  {'models_dir': str(self.models_dir.resolve()), 'device': self.device},
+                  sub_namespace=ns)
+            g.add(f'em_trainer_{ns}', 'em_trainer', 'em_trainer', {'device': self.device},
+                  sub_namespace=ns)
+            workers.append(ns)
+        return workers
 
     def close_graph(self) -> None:
         if self._graph is not None:
@@ -203,7 +232,7 @@ class Campaign:
             self.run_cli('generative_models', 'train_generative_model',
                          ['--dataset', str(self.dataset), '--model', model_id,
                           '--output', str(self.models_dir),
-                          '--profile', 'paper' if p.name == 'paper' else 'quick',
+                          '--profile', p.train_config,
                           '--epochs', str(epochs), '--seed', str(p.seed),
                           '--device', self.device, '--threads', '1', '--no-progress'],
                          f'train_{model_id}')
@@ -216,15 +245,13 @@ class Campaign:
         return {'models': list(p.models)}
 
     def stage_evaluation(self):
-        from rclpy.action import ActionClient
-
         from latent_policy_msgs.action import EvaluateModel
         p = self.profile
         todo = [m for m in p.models if not self.metrics_path(m).is_file()]
         if not todo:
             return {'models': list(p.models)}
         g = self.graph()
-        client = ActionClient(g.node, EvaluateModel, 'evaluate_model')
+        client = g.action_client(EvaluateModel, 'evaluate_model')
         g.wait_for_action(client, 120.0)  # the nodes are up: their publishers exist
         bag = self.record('evaluation', EVAL_TOPICS)
         bar = tqdm(total=len(p.models), initial=len(p.models) - len(todo), desc='evaluation',
@@ -252,63 +279,105 @@ class Campaign:
         time.sleep(0.5)  # the last messages reach the recorder
         self.stop_recording(stage)
 
-    def _train_policies(self, stage: str, runs: list[tuple[str, str, int]]):
-        from rclpy.action import ActionClient
-
+    def _train_policies(self, stage: str, runs: list[tuple[str, str, int]],
+                        iterations: int | None = None, em_config: str = ''):
+        """Train ``runs`` = [(model id, method, seed)] on the policy workers, ``len(workers)``
+        at a time; each finished run writes policies/<run name>/<seed>/run.json."""
         from latent_policy_msgs.action import TrainPolicy
         p = self.profile
+        iterations = iterations or p.em_iterations
+        suffix = f'_{em_config}_em' if em_config else ''
+
+        def run_name(model_id):
+            return model_id + suffix
+
         todo = [(m, meth, s) for (m, meth, s) in runs
-                if not (self.policy_dir(m, s) / 'run.json').is_file()]
+                if not (self.policy_dir(run_name(m), s) / 'run.json').is_file()]
         if not todo:
             return {}
         g = self.graph()
-        client = ActionClient(g.node, TrainPolicy, 'train_policy')
-        g.wait_for_action(client, 120.0)  # the nodes are up: their publishers exist
-        bag = self.record(stage, POLICY_TOPICS)
-        best = self._track_best_episode(g)
+        workers = self.policy_workers()[:max(1, len(todo))]
+        clients = {}
+        for w in workers:
+            clients[w] = g.action_client(TrainPolicy,
+                                         f'{w}/train_policy' if w else 'train_policy')
+            g.wait_for_action(clients[w], 120.0)  # the nodes are up: their publishers exist
+        topics = [f'{w}/{t}' if w else t for w in workers for t in POLICY_TOPICS]
+        bag = self.record(stage, topics)
+        best = self._track_best_episode(g, workers)
         bar = tqdm(total=len(runs), initial=len(runs) - len(todo), desc=stage, position=1,
                    leave=False, unit='run')
-        for model_id, method, seed in todo:
-            out = self.policy_dir(model_id, seed)
-            goal = TrainPolicy.Goal(method=method,
-                                    model_id='' if method != 'latent' else model_id,
-                                    seed=seed, iterations=p.em_iterations,
-                                    batch_size=p.em_batch_size, reward_target=p.reward_target,
-                                    output_dir=str(out.resolve()))
-            res = g.run_action(client, goal, feedback=lambda f, m=model_id, s=seed: (
-                bar.set_postfix_str(f'{m}/{s} it {f.iteration}/{f.iterations} '
-                                    f'r={f.mean_reward:.3f}')))
-            if res.status != TrainPolicy.Result.STATUS_OK:
-                raise StageError(f'policy training {model_id}/{seed} failed: {res.message}')
-            write_json(out / 'run.json', {
-                'model_id': model_id, 'method': method, 'seed': seed,
-                'max_average_reward': res.max_average_reward,
-                'mean_rewards': list(res.mean_rewards),
-                'success_rates': list(res.success_rates),
-                'episodes': [int(e) for e in res.episodes],
-                'episodes_to_target': int(res.episodes_to_target),
-                'reward_target': p.reward_target})
-            bar.update()
+        free: queue.Queue = queue.Queue()
+        for w in workers:
+            free.put(w)
+        status: dict[str, str] = {}
+        failed: list[str] = []
+
+        def show(key, text):
+            status[key] = text
+            bar.set_postfix_str(' | '.join(status.values()))
+
+        def train(model_id, method, seed):
+            if failed:  # a run failed: start no new one, the stage fails with its reason
+                return
+            w = free.get()
+            key = f'{run_name(model_id)}/{seed}'
+            try:
+                out = self.policy_dir(run_name(model_id), seed)
+                goal = TrainPolicy.Goal(method=method,
+                                        model_id='' if method != 'latent' else model_id,
+                                        seed=seed, iterations=iterations,
+                                        batch_size=p.em_batch_size,
+                                        reward_target=p.reward_target,
+                                        output_dir=str(out.resolve()), em_config=em_config)
+                res = g.run_action(clients[w], goal, feedback=lambda f: show(
+                    key, f'{key} it {f.iteration}/{f.iterations} r={f.mean_reward:.3f}'))
+                if res.status != TrainPolicy.Result.STATUS_OK:
+                    failed.append(f'policy training {key} failed: {res.message}')
+                    return
+                write_json(out / 'run.json', {
+                    'model_id': model_id, 'method': method, 'seed': seed,
+                    'em_config': em_config or 'tuned',
+                    'max_average_reward': res.max_average_reward,
+                    'mean_rewards': list(res.mean_rewards),
+                    'success_rates': list(res.success_rates),
+                    'episodes': [int(e) for e in res.episodes],
+                    'episodes_to_target': int(res.episodes_to_target),
+                    'reward_target': p.reward_target})
+                status.pop(key, None)
+                bar.update()
+            finally:
+                free.put(w)
+
+        with ThreadPoolExecutor(max_workers=len(workers)) as pool:
+            for f in [pool.submit(train, *r) for r in todo]:
+                f.result()
         bar.close()
+        if failed:
+            raise StageError('; '.join(failed))
         shown = self.showcase(g, best)
         self.flush_and_stop(stage)
-        return {'bag': str(bag), 'showcase': shown}
+        return {'bag': str(bag), 'showcase': shown, 'workers': len(workers)}
 
-    def _track_best_episode(self, g) -> dict:
+    def _track_best_episode(self, g, workers) -> dict:
+        import threading
+
         from rclpy.qos import QoSProfile, ReliabilityPolicy
 
         from latent_policy_msgs.msg import Episode
         best: dict = {}
+        lock = threading.Lock()  # the client's executor has two threads
 
         def on_episode(ep):
-            if ep.reward > best.get('reward', -1.0):
-                best.update(reward=ep.reward, scene_seed=ep.scene_seed, run_id=ep.run_id,
-                            trajectory=ep.trajectory.data,
-                            task_state=[ep.task_state.x, ep.task_state.y,
-                                        ep.task_state.theta])
-        best['_sub'] = g.node.create_subscription(
-            Episode, 'episodes', on_episode,
-            QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE))
+            with lock:
+                if ep.reward > best.get('reward', -1.0):
+                    best.update(reward=ep.reward, scene_seed=ep.scene_seed, run_id=ep.run_id,
+                                trajectory=ep.trajectory.data,
+                                task_state=[ep.task_state.x, ep.task_state.y,
+                                            ep.task_state.theta])
+        best['_subs'] = [g.node.create_subscription(
+            Episode, f'{w}/episodes' if w else 'episodes', on_episode,
+            QoSProfile(depth=1000, reliability=ReliabilityPolicy.RELIABLE)) for w in workers]
         return best
 
     def showcase(self, g, best: dict) -> dict:
@@ -318,7 +387,8 @@ class Campaign:
         from latent_policy_common import contracts
         from latent_policy_common.conversions import to_float64_list
         from latent_policy_msgs.srv import ExecuteTrajectories, ResetScene
-        g.node.destroy_subscription(best.pop('_sub'))
+        for sub in best.pop('_subs'):
+            g.node.destroy_subscription(sub)
         if 'trajectory' not in best:
             return {}
         reset = g.node.create_client(ResetScene, 'reset_scene')
@@ -347,7 +417,19 @@ class Campaign:
         if not p.baseline:
             return {'skipped': True}
         return self._train_policies('baseline', [('baseline', 'trajectory_space', s)
-                                                 for s in p.policy_seeds])
+                                                 for s in p.baseline_seeds or p.policy_seeds],
+                                    iterations=p.baseline_iterations or p.em_iterations)
+
+    def stage_faithful_em(self):
+        """The EM configuration of eqs. (8)/(9) as written (em_trainer.em.em_config_overrides
+        'paper') on every model, for the profile's faithful_seeds: does the model ranking
+        survive the tuned defaults?"""
+        p = self.profile
+        if not p.faithful_seeds:
+            return {'skipped': True}
+        return self._train_policies('faithful_em', [(m, 'latent', s) for m in p.models
+                                                    for s in p.faithful_seeds],
+                                    em_config='paper')
 
     def stage_analysis(self):
         from latent_campaign.report import analyse
@@ -377,7 +459,8 @@ def main(argv=None) -> int:
     ap.add_argument('--stages', nargs='+', choices=STAGES, help='run only these stages')
     ap.add_argument('--fresh', action='store_true',
                     help='delete the campaign folder first (everything in it is lost)')
-    ap.add_argument('--jobs', type=int, default=2, help='parallel model trainings')
+    ap.add_argument('--jobs', type=int, default=2,
+                    help='parallel model trainings and policy workers')
     ap.add_argument('--device', default='auto', help='torch device: auto (GPU when present), '
                                                      'cpu, cuda')
     ap.add_argument('--log-level', default='WARNING')

@@ -42,15 +42,17 @@ class Graph:
         self._spin.start()
 
     def add(self, name: str, package: str, executable: str, params: dict | None = None,
-            params_file: Path | None = None) -> NodeProcess:
+            params_file: Path | None = None, sub_namespace: str = '') -> NodeProcess:
         """Start a node; ``params_file`` (a ROS params YAML) is loaded first, ``params``
-        override it."""
+        override it.  ``sub_namespace`` puts the node under ``<namespace>/<sub_namespace>``
+        (a second copy of a node, e.g. a parallel policy worker)."""
         if name in self.procs and self.procs[name].alive():
             return self.procs[name]
+        ns = f'{self.namespace}/{sub_namespace}' if sub_namespace else self.namespace
         proc = NodeProcess(package, executable, params=params, env=self.env,
                            args=['--ros-args', '--params-file', str(params_file)]
                            if params_file else None,
-                           log_path=self.log_dir / f'{name}.log', namespace=self.namespace)
+                           log_path=self.log_dir / f'{name}.log', namespace=ns)
         proc.start()
         self.procs[name] = proc
         log.info('started %s (pid %d): %s', name, proc.pid, ' '.join(proc.cmd))
@@ -65,6 +67,11 @@ class Graph:
             if not p.alive():
                 raise RuntimeError(f'node {name} exited with {p.proc.returncode}; last output:\n'
                                    f'{p.output()[-2000:]}')
+
+    def action_client(self, action_type, name: str):
+        """An action client of the campaign node that goals may be sent to from any thread
+        (see :func:`_thread_safe_action_client`)."""
+        return _thread_safe_action_client()(self.node, action_type, name)
 
     def wait_for_service(self, client, timeout: float = 60.0) -> None:
         end = time.monotonic() + timeout
@@ -121,3 +128,30 @@ class Graph:
         self.executor.shutdown()
         self.node.destroy_node()
         self.rclpy.try_shutdown(context=self.context)
+
+
+def _thread_safe_action_client():
+    """rclpy's ActionClient with a race of rclpy 7.1 closed.
+
+    ``send_goal_async`` / ``get_result_async`` register the request's future with the client
+    (``add_future``) only after the request went out.  When the server answers first (a fast
+    server, the executor in another thread), the future is already done when
+    ``add_done_callback`` runs, so its clean-up callback runs at once and ``remove_future``
+    raises ``ValueError: list.remove(x): x not in list`` in the sending thread, losing the goal
+    handle of a goal the server accepted.  Seen with two policy workers: a done future is
+    never added, and removing one that is not there is a no-op.
+    """
+    from rclpy.action import ActionClient
+
+    class ThreadSafeActionClient(ActionClient):
+        def add_future(self, future):
+            if not future.done():
+                super().add_future(future)
+
+        def remove_future(self, future):
+            try:
+                super().remove_future(future)
+            except ValueError:
+                pass
+
+    return ThreadSafeActionClient

@@ -37,6 +37,9 @@ class Manifest:
                 raise ValueError(
                     f'{folder} holds a campaign with another configuration (profile '
                     f'{data["config"].get("name")!r}); use a new --output folder or --fresh')
+            # A stage added to the campaign after this folder was started runs on resume.
+            for s in stages:
+                data['stages'].setdefault(s, {'status': PENDING})
         else:
             data = {
                 'created': _now(), 'config': config, 'seed': profile.seed,

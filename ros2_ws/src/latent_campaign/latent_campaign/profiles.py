@@ -1,4 +1,5 @@
-"""Campaign profiles: the paper's sizes, a quick one for 2 CPU cores, a tiny one for tests."""
+"""Campaign profiles: the paper's sizes, the study (the paper's sizes that its findings need,
+within 3 hours on 2 CPU cores), a quick one for 2 CPU cores, a tiny one for tests."""
 from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
@@ -23,6 +24,8 @@ class Profile:
     vae_epochs: int = 10000
     gan_epochs: int = 1000
     batch_size: int = 256
+    train_config: str = 'paper'
+    """generative_models.grid.PROFILES entry giving lr, beta schedule and checkpointing."""
     # 3. evaluation (Appendix A / Section 6.3)
     gamma: float = _EVAL.mmd_gamma
     num_interventions: int = _EVAL.interventions
@@ -42,6 +45,12 @@ class Profile:
     em_batch_size: int = 64
     reward_target: float = 0.3
     baseline: bool = True
+    baseline_iterations: int = 0
+    """EM iterations of each baseline run (0: em_iterations, the latent runs' budget)."""
+    baseline_seeds: tuple[int, ...] = ()
+    """Seeds of the baseline (empty: policy_seeds)."""
+    faithful_seeds: tuple[int, ...] = ()
+    """Seeds of the faithful-EM comparison (em_config 'paper' on every model; empty: skip)."""
     # ROS graph
     execution_mode: str = 'kinematic'
     extra: dict = field(default_factory=dict)
@@ -51,14 +60,26 @@ PAPER = Profile(name='paper')
 
 QUICK = replace(
     PAPER, name='quick', dataset_size=2000,
-    models=tuple(QUICK_IDS),
+    models=tuple(QUICK_IDS), train_config='quick',
     vae_epochs=150, gan_epochs=200, samples_per_intervention=100, resamples=2, l3_anchors=20,
     l3_points=200, l3_train=140, pr_samples=2000, policy_seeds=(0,), em_iterations=25,
     em_batch_size=48)
 
+# The study: every size the paper's findings need (18 models, 15750 demonstrations, the
+# paper's evaluation settings, 3 policy seeds) within 3 hours on 2 CPU cores.  Deviations from
+# the paper, stated in the report: epochs and learning rates (generative_models.grid 'study')
+# instead of 10000 / 1000 epochs; 25 EM iterations of 48 episodes per run (the budget the EM
+# defaults were tuned at); the baseline runs 10x that budget on 2 seeds; the faithful-EM
+# comparison on seed 0.
+STUDY = replace(
+    PAPER, name='study', train_config='study', vae_epochs=140, gan_epochs=150,
+    em_iterations=25, em_batch_size=48, baseline_iterations=250, baseline_seeds=(0, 1),
+    faithful_seeds=(0,))
+
 TINY = replace(
     QUICK, name='tiny', dataset_size=400,
     vae_epochs=10, gan_epochs=5, samples_per_intervention=30, resamples=1, permutations=50,
-    l3_anchors=5, l3_points=60, l3_train=40, pr_samples=300, em_iterations=3, em_batch_size=16)
+    l3_anchors=5, l3_points=60, l3_train=40, pr_samples=300, em_iterations=3, em_batch_size=16,
+    faithful_seeds=(0,))
 
-PROFILES = {p.name: p for p in (PAPER, QUICK, TINY)}
+PROFILES = {p.name: p for p in (PAPER, STUDY, QUICK, TINY)}

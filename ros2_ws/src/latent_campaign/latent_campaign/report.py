@@ -245,7 +245,7 @@ def write_report(folder: Path, profile) -> Path:
         _csv(out / 'table6_ard.csv', ard, ['models', 'n_models'] + list(MEASURES))
     figs = _figures(folder, out, a)
     manifest = read_json(folder / 'manifest.json')
-    from latent_campaign.campaign import STAGES
+    from latent_campaign.stages import STAGES
     stage_rows = [{'stage': s, 'status': ('writing this report' if s == 'report' else
                                           manifest['stages'][s]['status']),
                    'seconds': manifest['stages'][s].get('seconds', math.nan)}

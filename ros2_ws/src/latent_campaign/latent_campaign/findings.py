@@ -1,0 +1,282 @@
+"""The paper's findings, stated as the paper states them, and the rule that judges each.
+
+One :class:`Finding` per claim of the paper's Section 6 (Tables 3, 4, 5, 6, Figure 3 and the
+introduction's data-efficiency claim), with the paper's own number, its table and line in
+``shared/paper/000_d96bdc84e13bdaf8.txt``, and a rule.  :func:`judge` applies every rule to a
+campaign's analysis and returns one row per finding with this run's number and a verdict:
+
+- ``agrees``: a correlation the paper reports as significant has the same sign **and**
+  p < 0.05 here; a non-significant one has p >= 0.05 (and, where the paper states it, the same
+  sign); a rank or count finding holds exactly as stated;
+- ``same sign but not significant``: the paper's significant correlation has the same sign
+  here with p >= 0.05;
+- ``disagrees``: anything else (the opposite sign, a different rank, an undefined R because
+  the measure is constant over the family, a ratio below the claim);
+- ``underpowered``: the family has fewer than 9 models or the labels fewer than 3 seeds (the
+  paper's 9 + 9 models x 3 seeds); this run's numbers are still shown.
+
+Pure functions over plain dicts: no ROS, no files.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+import math
+from typing import Any, Callable, Mapping, Sequence
+
+AGREES = 'agrees'
+DISAGREES = 'disagrees'
+NOT_SIGNIFICANT = 'same sign but not significant'
+UNDERPOWERED = 'underpowered'
+VERDICTS = (AGREES, DISAGREES, NOT_SIGNIFICANT, UNDERPOWERED)
+
+ALPHA = 0.05
+PAPER_MODELS_PER_FAMILY = 9
+PAPER_SEEDS = 3
+PAPER_FILE = 'shared/paper/000_d96bdc84e13bdaf8.txt'
+FAMILY_NAME = {'vae': 'VAE', 'infogan': 'GAN'}
+MEASURE_NAME = {'dip': 'DiP', 'dir': 'DiR', 'l3_mse': 'L3', 'precision': 'precision',
+                'recall': 'recall', 'latent_dim': 'N_alpha', 'beta': 'beta',
+                'info_lambda': 'lambda', 'g_loss': 'G loss', 'i_loss': 'I loss',
+                'm_loss': 'M loss'}
+
+
+@dataclass(frozen=True)
+class Finding:
+    key: str
+    text: str
+    source: str  # table and line in the paper
+    paper: str  # the paper's number(s)
+    rule: str  # how this run is judged
+    families: tuple[str, ...]  # the families whose size decides 'underpowered'
+    judge: Callable[[Mapping[str, Any]], tuple[str, str]]  # analysis -> (this run, verdict)
+
+
+# --- reading an analysis --------------------------------------------------------------------
+def cell(analysis: Mapping[str, Any], family: str, row: str, measure: str) -> float:
+    """A cell of Table 3 / 4 (``family_tables``): row 'pearson_r', 'p_value' or 'ard_lambda'."""
+    for r in analysis.get('family_tables', {}).get(family, []):
+        if r.get('row') == row:
+            v = r.get(measure)
+            return math.nan if v is None else float(v)
+    return math.nan
+
+
+def ard_row(analysis: Mapping[str, Any], models: str) -> dict[str, float]:
+    """Table 6 row ('vae', 'infogan' or 'ALL'): measure -> ARD lambda."""
+    for r in analysis.get('ard_table', []):
+        if r.get('models') == models:
+            return {k: float(v) for k, v in r.items() if k not in ('models', 'n_models')}
+    return {}
+
+
+def _fmt_r(r: float, p: float) -> str:
+    if not math.isfinite(r):
+        return 'R undefined (the measure or the label is constant over the family)'
+    return f'R = {r:+.3f}, p = {p:.3g}'
+
+
+# --- rules -----------------------------------------------------------------------------------
+def significant_correlation(family: str, measure: str, sign: int) -> Callable:
+    """The paper reports R of this sign with p < 0.05."""
+    def judge(a):
+        r, p = cell(a, family, 'pearson_r', measure), cell(a, family, 'p_value', measure)
+        text = _fmt_r(r, p)
+        if not math.isfinite(r) or r * sign <= 0:
+            return text, DISAGREES
+        return text, AGREES if p < ALPHA else NOT_SIGNIFICANT
+    return judge
+
+
+def no_significant_correlation(families: Sequence[str], measure: str,
+                               sign: int | None = None) -> Callable:
+    """The paper reports p >= 0.05 in each family (and R of ``sign`` when given)."""
+    def judge(a):
+        parts, ok = [], True
+        for f in families:
+            r, p = cell(a, f, 'pearson_r', measure), cell(a, f, 'p_value', measure)
+            parts.append(f'{FAMILY_NAME[f]}: {_fmt_r(r, p)}')
+            if not math.isfinite(r):
+                ok = False
+            elif p < ALPHA or (sign is not None and r * sign <= 0):
+                ok = False
+        return '; '.join(parts), AGREES if ok else DISAGREES
+    return judge
+
+
+def _ranked(values: Mapping[str, float], reverse: bool) -> list[str]:
+    finite = {k: v for k, v in values.items() if math.isfinite(v)}
+    return sorted(finite, key=finite.get, reverse=reverse)
+
+
+def largest_pearson(family: str, measure: str, measures: Sequence[str]) -> Callable:
+    """``measure`` has the largest Pearson R of the family's five measures."""
+    def judge(a):
+        rs = {m: cell(a, family, 'pearson_r', m) for m in measures}
+        order = _ranked(rs, reverse=True)
+        top = order[0] if order else None
+        text = (f'largest R: {MEASURE_NAME.get(top, top)} ({rs[top]:+.3f}); '
+                f'R({MEASURE_NAME[measure]}) = {rs[measure]:+.3f}' if top else 'R undefined')
+        return text, AGREES if top == measure else DISAGREES
+    return judge
+
+
+def smallest_lambdas(lambdas_of: Callable[[Mapping[str, Any]], Mapping[str, float]],
+                     wanted: Sequence[str]) -> Callable:
+    """The ``len(wanted)`` smallest ARD lambdas are exactly ``wanted`` (lower = more relevant)."""
+    def judge(a):
+        lam = lambdas_of(a)
+        order = _ranked(lam, reverse=False)
+        top = order[:len(wanted)]
+        text = 'smallest lambda: ' + ', '.join(
+            f'{MEASURE_NAME.get(m, m)} ({lam[m]:.3g})' for m in top) if top else 'no ARD fit'
+        return text, AGREES if top and set(top) == set(wanted) else DISAGREES
+    return judge
+
+
+def vaes_below_gans_on_l3(a):
+    rows = a.get('models', [])
+    vae = [r['l3_mse'] for r in rows if r['family'] == 'vae' and math.isfinite(r['l3_mse'])]
+    gan = [r['l3_mse'] for r in rows if r['family'] == 'infogan' and math.isfinite(r['l3_mse'])]
+    if not vae or not gan:
+        return 'n/a (a family has no L3)', DISAGREES
+    below = sum(v < min(gan) for v in vae)
+    return (f'{below} of {len(vae)} VAEs below every GAN',
+            AGREES if below >= len(vae) - 1 else DISAGREES)
+
+
+def best_policies_from_vaes(a):
+    """Figure 3: the best two labels are VAEs with N_alpha in {3, 6} and beta below the VAE
+    median (the paper: VAE6 and VAE9, 'latent size 3 and 6, and low beta')."""
+    rows = [r for r in a.get('models', []) if math.isfinite(r.get('label', math.nan))]
+    if len(rows) < 2:
+        return 'n/a', DISAGREES
+    vae_beta = sorted(r['beta'] for r in rows if r['family'] == 'vae'
+                      and math.isfinite(r['beta']))
+    median = vae_beta[len(vae_beta) // 2] if vae_beta else math.nan
+    best = sorted(rows, key=lambda r: r['label'], reverse=True)[:2]
+    ok = all(r['family'] == 'vae' and r['latent_dim'] in (3, 6) and r['beta'] <= median
+             for r in best)
+    text = '; '.join(f"{r['model_id']} (N_alpha {r['latent_dim']}, beta {r['beta']:.3g}, "
+                     f"label {r['label']:.3f})" for r in best) + f'; VAE median beta {median:.3g}'
+    return text, AGREES if ok else DISAGREES
+
+
+def data_efficiency(a):
+    de = a.get('data_efficiency', {})
+    ratio, bound = de.get('ratio'), de.get('ratio_at_least')
+    if ratio is None and bound is None:
+        return 'n/a (no latent model reached the reward target)', DISAGREES
+    if ratio is not None:
+        return f'{ratio:.1f}x fewer episodes to the target', AGREES if ratio >= 10 else DISAGREES
+    return (f'at least {bound:.1f}x (the baseline never reached the target in '
+            f"{de.get('baseline_episodes')} episodes)", AGREES if bound >= 10 else DISAGREES)
+
+
+FIVE = ('dip', 'dir', 'l3_mse', 'precision', 'recall')
+
+
+def _line(n: int) -> str:
+    return f'{PAPER_FILE}:{n}'
+
+
+FINDINGS: tuple[Finding, ...] = (
+    Finding('recall_strongest_pearson_vae', 'VAE: recall has the largest Pearson R',
+            f'Table 3 ({_line(519)})', 'R(recall) = 0.969 (largest), p < 0.001',
+            'largest R of the five measures', ('vae',),
+            largest_pearson('vae', 'recall', FIVE)),
+    Finding('recall_strongest_pearson_gan', 'GAN: recall has the largest Pearson R',
+            f'Table 4 ({_line(549)})', 'R(recall) = 0.948 (largest), p < 0.001',
+            'largest R of the five measures', ('infogan',),
+            largest_pearson('infogan', 'recall', FIVE)),
+    Finding('recall_smallest_ard_vae', 'VAE: recall has the smallest ARD lambda (Table 6)',
+            f'Table 6 ({_line(657)})', 'lambda(recall) = 35.6 (smallest)',
+            'smallest lambda of the five measures', ('vae',),
+            smallest_lambdas(lambda a: ard_row(a, 'vae'), ('recall',))),
+    Finding('recall_smallest_ard_gan', 'GAN: recall has the smallest ARD lambda (Table 6)',
+            f'Table 6 ({_line(663)})', 'lambda(recall) = 26.6 (smallest)',
+            'smallest lambda of the five measures', ('infogan',),
+            smallest_lambdas(lambda a: ard_row(a, 'infogan'), ('recall',))),
+    Finding('recall_smallest_ard_all', 'all models: recall has the smallest ARD lambda',
+            f'Table 6 ({_line(670)})', 'lambda(recall) = 34.5 (smallest)',
+            'smallest lambda of the five measures', ('vae', 'infogan'),
+            smallest_lambdas(lambda a: ard_row(a, 'ALL'), ('recall',))),
+    Finding('dir_recall_smallest_ard_gan',
+            'GAN: DiR and recall have the two smallest ARD lambdas of the five measures',
+            f'Table 4 ({_line(560)})', 'lambda: DiR 57.1, recall 115 (the two smallest)',
+            'the two smallest lambdas of the five measures (Table 4 fit)', ('infogan',),
+            smallest_lambdas(lambda a: {m: cell(a, 'infogan', 'ard_lambda', m) for m in FIVE},
+                             ('dir', 'recall'))),
+    Finding('vae_precision_positive', 'VAE: precision positively correlated',
+            f'Table 3 ({_line(519)})', 'R = 0.776, p = 0.014', 'R > 0 and p < 0.05', ('vae',),
+            significant_correlation('vae', 'precision', +1)),
+    Finding('vae_dir_positive', 'VAE: DiR positively correlated', f'Table 3 ({_line(517)})',
+            'R = 0.668, p = 0.049', 'R > 0 and p < 0.05', ('vae',),
+            significant_correlation('vae', 'dir', +1)),
+    Finding('vae_beta_negative', 'VAE: beta negatively correlated', f'Table 3 ({_line(520)})',
+            'R = -0.791, p = 0.011', 'R < 0 and p < 0.05', ('vae',),
+            significant_correlation('vae', 'beta', -1)),
+    Finding('gan_precision_negative', 'GAN: precision negatively correlated',
+            f'Table 4 ({_line(549)})', 'R = -0.801, p = 0.009', 'R < 0 and p < 0.05',
+            ('infogan',), significant_correlation('infogan', 'precision', -1)),
+    Finding('gan_dir_positive', 'GAN: DiR positively correlated', f'Table 4 ({_line(547)})',
+            'R = 0.781, p = 0.013', 'R > 0 and p < 0.05', ('infogan',),
+            significant_correlation('infogan', 'dir', +1)),
+    Finding('gan_latent_dim_positive', 'GAN: N_alpha positively correlated',
+            f'Table 4 ({_line(549)})', 'R = 0.823, p = 0.006', 'R > 0 and p < 0.05',
+            ('infogan',), significant_correlation('infogan', 'latent_dim', +1)),
+    Finding('gan_g_loss_negative', 'GAN: G loss negatively correlated',
+            f'Table 4 ({_line(571)})', 'R = -0.672, p = 0.048', 'R < 0 and p < 0.05',
+            ('infogan',), significant_correlation('infogan', 'g_loss', -1)),
+    Finding('gan_i_loss_positive', 'GAN: I loss positively correlated',
+            f'Table 4 ({_line(572)})', 'R = 0.698, p = 0.036', 'R > 0 and p < 0.05',
+            ('infogan',), significant_correlation('infogan', 'i_loss', +1)),
+    Finding('dip_not_significant', 'DiP not significantly correlated in either family',
+            f'Tables 3-4 ({_line(523)}, {_line(554)})', 'VAE p = 0.088, GAN p = 0.293',
+            'p >= 0.05 in both families', ('vae', 'infogan'),
+            no_significant_correlation(('vae', 'infogan'), 'dip')),
+    Finding('l3_not_significant', 'L3 not significant and negative in both families',
+            f'Tables 3-4 ({_line(518)}, {_line(548)})',
+            'VAE R = -0.100 (p = 0.797), GAN R = -0.639 (p = 0.064)',
+            'p >= 0.05 and R < 0 in both families', ('vae', 'infogan'),
+            no_significant_correlation(('vae', 'infogan'), 'l3_mse', sign=-1)),
+    Finding('vaes_below_gans_l3', 'L3: all VAEs but one below every GAN',
+            f'Table 5 ({_line(598)})', 'all VAEs except VAE3', 'at most one VAE not below',
+            ('vae', 'infogan'), vaes_below_gans_on_l3),
+    Finding('best_policies_vae', 'best policies from VAEs with N_alpha 3 and 6 and low beta',
+            f'Figure 3 ({_line(493)})', 'VAE6 and VAE9 best',
+            'the two best labels are VAEs with N_alpha in {3, 6} and beta <= VAE median',
+            ('vae', 'infogan'), best_policies_from_vaes),
+    Finding('data_efficiency', 'latent EM at least an order of magnitude more data-efficient '
+            'than direct search', f'Section 1 ({_line(134)})', '>= 10x',
+            'episodes to the reward target, baseline / best latent model >= 10',
+            (), data_efficiency),
+)
+
+
+def power(analysis: Mapping[str, Any]) -> dict[str, Any]:
+    """Models per family and the fewest seeds behind any label (both printed above the table)."""
+    rows = analysis.get('models', [])
+    counts = {f: sum(r['family'] == f for r in rows) for f in FAMILY_NAME}
+    seeds = [len(r.get('label_per_seed', [])) for r in rows]
+    return {'models': counts, 'min_seeds': min(seeds) if seeds else 0}
+
+
+def judge(analysis: Mapping[str, Any]) -> list[dict[str, Any]]:
+    """One row per finding: finding, source, paper, rule, this_run, verdict."""
+    pw = power(analysis)
+    out = []
+    for f in FINDINGS:
+        this_run, verdict = f.judge(analysis)
+        short = [FAMILY_NAME[fam] for fam in f.families
+                 if pw['models'].get(fam, 0) < PAPER_MODELS_PER_FAMILY]
+        if f.families and (short or pw['min_seeds'] < PAPER_SEEDS):
+            why = []
+            if short:
+                why.append(f'{"/".join(short)} family below {PAPER_MODELS_PER_FAMILY} models')
+            if pw['min_seeds'] < PAPER_SEEDS:
+                why.append(f'{pw["min_seeds"]} seed(s) < {PAPER_SEEDS}')
+            this_run = f'{this_run} [{"; ".join(why)}]'
+            verdict = UNDERPOWERED
+        out.append({'key': f.key, 'finding': f.text, 'source': f.source, 'paper': f.paper,
+                    'rule': f.rule, 'this_run': this_run, 'verdict': verdict})
+    return out

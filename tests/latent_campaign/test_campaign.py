@@ -74,11 +74,13 @@ def test_tiny_campaign_killed_mid_stage_resumes_and_reports(tmp_path, node_env):
     replay = json.loads((folder / 'report' / 'replay.json').read_text())
     assert len(replay['evaluations']) >= 6
     assert all(r['status'] == 'ok' for r in replay['evaluations'])
-    # The run in progress at the kill may have lost its last unclosed split ('incomplete'); no
-    # recorded iteration may disagree with the online curve, and every other run is complete.
+    # The runs in progress at the kill (one per policy worker) may have lost their last
+    # unclosed split ('incomplete'); no recorded iteration may disagree with the online curve,
+    # and every other run is complete: 6 models + the baseline + 6 faithful-EM runs.
     statuses = [r['status'] for r in replay['curves']]
     assert 'mismatch' not in statuses, replay['curves']
-    assert len(statuses) == 7 and statuses.count('ok') >= 6, statuses
+    assert len(statuses) == 13 and statuses.count('ok') >= 11, statuses
+    assert {r['run_id'] for r in replay['curves']} >= {'VAE1_paper_em/0', 'baseline/0'}
     out = subprocess.run([str(executable_path('latent_campaign', 'replay_bags')), str(folder),
                           '--json', str(tmp_path / 'replay.json')], env=env,
                          capture_output=True, text=True, timeout=300)

@@ -25,6 +25,7 @@ setup(
             'campaign = latent_campaign.campaign:main',
             'bag_recorder = latent_campaign.recorder_node:main',
             'replay_bags = latent_campaign.replay:main',
+            'predict_policy = latent_campaign.prediction:main',
         ],
     },
 )

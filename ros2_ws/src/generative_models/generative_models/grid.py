@@ -191,9 +191,11 @@ PROFILES: dict[str, dict[str, TrainConfig]] = {
         FAMILY_INFOGAN: TrainConfig(epochs=150, lr=5e-4, adam_betas=(0.5, 0.999),
                                     checkpoint_every=10),
     },
+    # Quick InfoGANs: 200 epochs of 8 batches on 2000 demonstrations; with lr 2e-4 (the
+    # paper's) GAN5's precision and recall stay 0, with 5e-4 0 / 0.008, with 1e-3 0.02 / 0.05.
     'quick': {
         FAMILY_VAE: TrainConfig(epochs=150, lr=1e-3, beta_growth=1.1, checkpoint_every=10),
-        FAMILY_INFOGAN: TrainConfig(epochs=200, lr=2e-4, adam_betas=(0.5, 0.999),
+        FAMILY_INFOGAN: TrainConfig(epochs=200, lr=1e-3, adam_betas=(0.5, 0.999),
                                     checkpoint_every=10),
     },
 }

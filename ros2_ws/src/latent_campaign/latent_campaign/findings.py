@@ -84,6 +84,7 @@ def significant_correlation(family: str, measure: str, sign: int) -> Callable:
         if not math.isfinite(r) or r * sign <= 0:
             return text, DISAGREES
         return text, AGREES if p < ALPHA else NOT_SIGNIFICANT
+    judge.correlation = (family, measure, sign)  # what the finding is about (faithful-EM check)
     return judge
 
 
@@ -114,8 +115,10 @@ def largest_pearson(family: str, measure: str, measures: Sequence[str]) -> Calla
         rs = {m: cell(a, family, 'pearson_r', m) for m in measures}
         order = _ranked(rs, reverse=True)
         top = order[0] if order else None
+        own = (f'{rs[measure]:+.3f}' if math.isfinite(rs[measure]) else
+               'undefined (constant over the family)')
         text = (f'largest R: {MEASURE_NAME.get(top, top)} ({rs[top]:+.3f}); '
-                f'R({MEASURE_NAME[measure]}) = {rs[measure]:+.3f}' if top else 'R undefined')
+                f'R({MEASURE_NAME[measure]}) = {own}' if top else 'R undefined')
         return text, AGREES if top == measure else DISAGREES
     return judge
 

@@ -12,122 +12,186 @@ import numpy as np
 from latent_policy_common.files import atomic_write, read_json
 
 MEASURES = ('dip', 'dir', 'l3_mse', 'precision', 'recall')
-EXTRA = {'vae': ('beta',), 'infogan': ('info_lambda',)}
+# Tables 3 and 4 inputs beyond the five measures (paper Section 6.3).
+EXTRA = {'vae': ('latent_dim', 'beta'),
+         'infogan': ('latent_dim', 'info_lambda', 'g_loss', 'i_loss', 'm_loss')}
+LABEL = 'label'
+"""The model's label: the maximum over iterations of the seed-averaged learning curve (Section
+6.3 'the maximum reward achieved during EM policy training across all three random seeds',
+read with Figure 3, which plots the mean over the seeds)."""
+LABEL_MAX_OVER_SEEDS = 'label_max_over_seeds'
+"""Sensitivity variant: the maximum over seeds of each seed's maximum (biased upward)."""
+FAITHFUL_SUFFIX = '_paper_em'
 
 
 def _nan(v):
     return math.nan if v is None else float(v)
 
 
-def load_runs(folder: Path, model_id: str) -> list[dict]:
-    root = folder / 'policies' / model_id
-    return [read_json(p) for p in sorted(root.glob('*/run.json'))] if root.is_dir() else []
+def load_runs(folder: Path, run_name: str) -> list[dict]:
+    """run.json of every seed of policies/<run_name>/ (a model id, 'baseline', or
+    '<model id>_paper_em'), in seed order."""
+    root = folder / 'policies' / run_name
+    runs = [read_json(p) for p in root.glob('*/run.json')] if root.is_dir() else []
+    return sorted(runs, key=lambda r: int(r['seed']))
 
 
-def model_rows(folder: Path, profile) -> list[dict[str, Any]]:
+def seed_averaged(runs: list[dict]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(cumulative episodes, mean and std over seeds of the per-iteration mean reward); the
+    curves are cut to the shortest run."""
+    n = min(len(r['mean_rewards']) for r in runs)
+    curves = np.array([r['mean_rewards'][:n] for r in runs], dtype=np.float64)
+    return np.asarray(runs[0]['episodes'][:n], np.int64), curves.mean(0), curves.std(0)
+
+
+def first_crossing(episodes: np.ndarray, curve: np.ndarray, target: float) -> int:
+    """Cumulative episodes at the first iteration whose value reaches ``target``; -1 if none."""
+    hit = np.flatnonzero(curve >= target)
+    return int(episodes[hit[0]]) if hit.size else -1
+
+
+def labels(runs: list[dict], target: float) -> dict[str, Any]:
+    """The label and its variants from a model's runs (one per seed)."""
+    if not runs:
+        return {LABEL: math.nan, LABEL_MAX_OVER_SEEDS: math.nan, 'label_per_seed': [],
+                'n_seeds': 0, 'episodes_to_target': -1}
+    eps, mean, _ = seed_averaged(runs)
+    return {LABEL: float(mean.max()),
+            LABEL_MAX_OVER_SEEDS: float(max(max(r['mean_rewards']) for r in runs)),
+            'label_per_seed': [float(max(r['mean_rewards'])) for r in runs],
+            'n_seeds': len(runs), 'episodes_to_target': first_crossing(eps, mean, target)}
+
+
+def model_rows(folder: Path, profile, run_suffix: str = '') -> list[dict[str, Any]]:
+    """One row per model: training parameters and losses (Tables 1-2), the five measures, and
+    the labels of its policy runs policies/<model id><run_suffix>/."""
     rows = []
     for model_id in profile.models:
         spec = read_json(folder / 'models' / model_id / 'spec.json')
         metrics = read_json(folder / 'metrics' / f'{model_id}.json')
-        runs = load_runs(folder, model_id)
         losses = spec.get('final_losses', {})
         row = {'model_id': model_id, 'family': spec['family'],
                'latent_dim': int(spec['latent_dim']),
                'beta': _nan(spec.get('beta')), 'kl_threshold': _nan(spec.get('kl_threshold')),
+               'beta_frozen_epoch': spec.get('beta_frozen_epoch'),
                'kl': _nan(losses.get('kl')), 'recon': _nan(losses.get('recon')),
                'info_lambda': _nan(spec.get('info_lambda')),
                'g_loss': _nan(losses.get('g_loss')), 'i_loss': _nan(losses.get('i_loss')),
                'm_loss': _nan(losses.get('m_loss'))}
         row.update({k: _nan(metrics['measures'].get(k)) for k in
                     ('dip', 'dir', 'l3_mse', 'l3_rmse_x1000', 'precision', 'recall')})
-        # The model's label: maximum average reward over the seeds (Section 6.4).
-        per_seed = [r['max_average_reward'] for r in runs]
-        row['label'] = max(per_seed) if per_seed else math.nan
-        row['label_per_seed'] = per_seed
-        reached = [r['episodes_to_target'] for r in runs if r['episodes_to_target'] >= 0]
-        row['episodes_to_target'] = min(reached) if reached else -1
+        row.update(labels(load_runs(folder, model_id + run_suffix), profile.reward_target))
         rows.append(row)
     return rows
 
 
-def analyse(folder: Path, profile) -> dict[str, Any]:
+def _finite(rows, label):
+    return [r for r in rows if all(math.isfinite(r[m]) for m in MEASURES + (label,))]
+
+
+def correlation_tables(rows: list[dict], label: str = LABEL) -> dict[str, Any]:
+    """Tables 3/4 (per family, with the family's extra inputs) and Table 6 for ``label``."""
     from evaluator.correlation import ard_table, family_tables
-    rows = model_rows(folder, profile)
-    usable = [r for r in rows if all(math.isfinite(r[m]) for m in MEASURES + ('label',))]
-    out: dict[str, Any] = {'models': rows, 'measures': list(MEASURES)}
+    usable = _finite(rows, label)
     try:
-        out['family_tables'] = family_tables(usable, MEASURES, extra_measures=EXTRA)
-        out['ard_table'] = ard_table(usable, MEASURES)
+        return {'family_tables': family_tables(usable, MEASURES, label=label,
+                                               extra_measures=EXTRA),
+                'ard_table': ard_table(usable, MEASURES, label=label)}
     except ValueError as e:  # too few models of a family (a custom profile)
-        out['family_tables'], out['ard_table'], out['analysis_error'] = {}, [], str(e)
+        return {'family_tables': {}, 'ard_table': [], 'analysis_error': str(e)}
+
+
+def data_efficiency(rows: list[dict], base: list[dict], profile) -> dict[str, Any]:
+    """Episodes to the reward target on the seed-averaged curves: the best latent model (the
+    one reaching it first) vs the trajectory-space baseline (which may run longer)."""
+    target = profile.reward_target
+    reached = [r for r in rows if r['episodes_to_target'] >= 0]
+    best = min(reached, key=lambda r: r['episodes_to_target']) if reached else None
+    de: dict[str, Any] = {'reward_target': target,
+                          'latent_budget': profile.em_iterations * profile.em_batch_size,
+                          'best_latent_model': best['model_id'] if best else None,
+                          'best_latent_episodes_to_target':
+                              best['episodes_to_target'] if best else None}
+    if base:
+        eps, mean, _ = seed_averaged(base)
+        hit = first_crossing(eps, mean, target)
+        de.update(baseline_seeds=len(base), baseline_episodes=int(eps[-1]),
+                  baseline_max_average_reward=float(mean.max()),
+                  baseline_episodes_to_target=hit if hit >= 0 else None)
+        if best:
+            if hit >= 0:
+                de['ratio'] = hit / best['episodes_to_target']
+            else:  # not reaching the target in its whole run counts as needing more
+                de['ratio_at_least'] = int(eps[-1]) / best['episodes_to_target']
+    return de
+
+
+def faithful_comparison(folder: Path, profile, rows: list[dict]) -> dict[str, Any] | None:
+    """EM as eqs. (8)/(9) are written (em_config 'paper') against the tuned defaults: the
+    model ranking (Spearman over the labels) and the sign of every correlation finding."""
+    from latent_campaign.findings import FINDINGS, cell
+    from latent_campaign.prediction import spearman
+    if not profile.faithful_seeds:
+        return None
+    faithful = model_rows(folder, profile, FAITHFUL_SUFFIX)
+    both = [(t, f) for t, f in zip(rows, faithful)
+            if math.isfinite(t[LABEL]) and math.isfinite(f[LABEL])]
+    if len(both) < 3:
+        return {'error': 'fewer than 3 models with both labels'}
+    seeds = list(profile.faithful_seeds)
+    # The tuned label over the same seeds as the faithful runs, and over all seeds.
+    tuned_same = [float(np.mean([t['label_per_seed'][s] for s in seeds
+                                 if s < len(t['label_per_seed'])])) for t, _ in both]
+    rho_same, p_same = spearman(tuned_same, [f[LABEL] for _, f in both])
+    rho_all, p_all = spearman([t[LABEL] for t, _ in both], [f[LABEL] for _, f in both])
+    tuned_tables = correlation_tables(rows)
+    faithful_tables = correlation_tables(faithful)
+    signs = []
+    for fd in FINDINGS:
+        about = getattr(fd.judge, 'correlation', None)  # (family, measure, paper's sign)
+        if about is None:
+            continue
+        t_txt, t_v = fd.judge({**tuned_tables, 'models': rows})
+        f_txt, f_v = fd.judge({**faithful_tables, 'models': faithful})
+        r_t = cell(tuned_tables, about[0], 'pearson_r', about[1])
+        r_f = cell(faithful_tables, about[0], 'pearson_r', about[1])
+        survives = (bool(np.sign(r_t) == np.sign(r_f)) if math.isfinite(r_t) and
+                    math.isfinite(r_f) else None)
+        signs.append({'finding': fd.text, 'tuned': t_txt, 'paper_em': f_txt,
+                      'tuned_verdict': t_v, 'paper_em_verdict': f_v,
+                      'sign_survives': survives})
+    return {'seeds': seeds, 'n_models': len(both),
+            'spearman_same_seeds': rho_same, 'spearman_same_seeds_p': p_same,
+            'spearman_vs_label': rho_all, 'spearman_vs_label_p': p_all,
+            'models': [{'model_id': t['model_id'], 'tuned_label': t[LABEL],
+                        'tuned_same_seeds': ts, 'paper_em_label': f[LABEL]}
+                       for (t, f), ts in zip(both, tuned_same)],
+            'findings': signs}
+
+
+def analyse(folder: Path, profile) -> dict[str, Any]:
+    from latent_campaign import findings
+    from latent_campaign.prediction import leave_one_out
+    rows = model_rows(folder, profile)
+    out: dict[str, Any] = {'models': rows, 'measures': list(MEASURES), 'label': LABEL,
+                           'em_config': 'tuned'}
+    out.update(correlation_tables(rows))
+    sensitivity = {**correlation_tables(rows, LABEL_MAX_OVER_SEEDS),
+                   'models': [{**r, LABEL: r[LABEL_MAX_OVER_SEEDS]} for r in rows]}
     base = load_runs(folder, 'baseline')
     out['baseline'] = base
-    reached_latent = [r['episodes_to_target'] for r in rows if r['episodes_to_target'] >= 0]
-    reached_base = [r['episodes_to_target'] for r in base if r['episodes_to_target'] >= 0]
-    budget = profile.em_iterations * profile.em_batch_size
-    out['data_efficiency'] = {
-        'reward_target': profile.reward_target, 'episode_budget': budget,
-        'best_latent_episodes_to_target': min(reached_latent) if reached_latent else None,
-        'baseline_episodes_to_target': min(reached_base) if reached_base else None,
-        'baseline_max_average_reward': max((r['max_average_reward'] for r in base),
-                                           default=None),
-        'best_latent_max_average_reward': max((r['label'] for r in rows), default=None),
-    }
-    de = out['data_efficiency']
-    if de['best_latent_episodes_to_target']:
-        # Not reaching the target within the budget counts as needing more than the budget.
-        base_eps = de['baseline_episodes_to_target'] or budget
-        de['ratio_at_least' if de['baseline_episodes_to_target'] is None else 'ratio'] = (
-            base_eps / de['best_latent_episodes_to_target'])
-    out['findings'] = findings(out)
-    return out
-
-
-def _cell(tables, family, row, measure):
+    out['data_efficiency'] = data_efficiency(rows, base, profile)
+    sensitivity['data_efficiency'] = out['data_efficiency']
+    out['power'] = findings.power(out)
+    out['findings'] = findings.judge(out)
+    for row, alt in zip(out['findings'], findings.judge(sensitivity)):
+        row['verdict_max_over_seeds'] = alt['verdict']
+        row['this_run_max_over_seeds'] = alt['this_run']
     try:
-        return next(r for r in tables[family] if r['row'] == row)[measure]
-    except (KeyError, StopIteration):
-        return math.nan
-
-
-def findings(a: dict[str, Any]) -> list[dict[str, Any]]:
-    t, rows = a.get('family_tables', {}), a['models']
-    out = []
-
-    def add(text, paper, value, agrees):
-        out.append({'finding': text, 'paper': paper, 'this_run': value,
-                    'agrees': bool(agrees) if agrees is not None else None})
-
-    for fam, paper_r in (('vae', 0.969), ('infogan', 0.948)):
-        rs = {m: _cell(t, fam, 'pearson_r', m) for m in MEASURES}
-        lam = {m: _cell(t, fam, 'ard_lambda', m) for m in MEASURES}
-        finite = {m: v for m, v in rs.items() if math.isfinite(v)}
-        best = max(finite, key=finite.get) if finite else None
-        lowest = min(lam, key=lambda m: lam[m] if math.isfinite(lam[m]) else math.inf)
-        add(f'{fam}: recall is the strongest predictor (largest Pearson R, smallest ARD '
-            'lambda)', f'R(recall) = {paper_r}, smallest lambda',
-            f'R(recall) = {rs["recall"]:.3f}; largest R: {best}; smallest lambda: {lowest}',
-            best == 'recall' and lowest == 'recall' if best else None)
-    r = _cell(t, 'vae', 'pearson_r', 'precision')
-    add('VAE precision positively correlated', 'R = 0.776', f'R = {r:.3f}',
-        r > 0 if math.isfinite(r) else None)
-    r = _cell(t, 'infogan', 'pearson_r', 'precision')
-    add('GAN precision negatively correlated', 'R = -0.801', f'R = {r:.3f}',
-        r < 0 if math.isfinite(r) else None)
-    r = _cell(t, 'infogan', 'pearson_r', 'dir')
-    add('GAN DiR positively correlated', 'R = 0.781', f'R = {r:.3f}',
-        r > 0 if math.isfinite(r) else None)
-    ps = [_cell(t, f, 'p_value', 'l3_mse') for f in ('vae', 'infogan')]
-    add('L3 not significant (p > 0.05) in either family', 'not significant',
-        'p = ' + ', '.join(f'{p:.3f}' for p in ps),
-        all(p > 0.05 for p in ps) if all(math.isfinite(p) for p in ps) else None)
-    vae = [x['l3_mse'] for x in rows if x['family'] == 'vae']
-    gan = [x['l3_mse'] for x in rows if x['family'] == 'infogan']
-    if vae and gan:
-        below = sum(v < min(gan) for v in vae)
-        add('VAEs below GANs on L3 (all VAEs but at most one below every GAN)',
-            'all but one (VAE3)', f'{below} of {len(vae)} VAEs below every GAN',
-            below >= len(vae) - 1)
+        out['prediction'] = leave_one_out(_finite(rows, LABEL))
+    except ValueError as e:
+        out['prediction'] = {'error': str(e)}
+    out['faithful_em'] = faithful_comparison(folder, profile, rows)
     return out
 
 
@@ -164,22 +228,23 @@ def _figures(folder: Path, out: Path, a: dict) -> dict[str, str]:
     fams = [f for f in ('vae', 'infogan') if any(r['family'] == f for r in rows)]
     fig, axes = plt.subplots(1, max(1, len(fams)), figsize=(6 * max(1, len(fams)), 4),
                              squeeze=False)
+    base = a.get('baseline', [])
     for ax, fam in zip(axes[0], fams):
         for r in (r for r in rows if r['family'] == fam):
             runs = load_runs(folder, r['model_id'])
             if not runs:
                 continue
-            curves = np.array([x['mean_rewards'] for x in runs])
-            eps = np.array(runs[0]['episodes'])
-            m, s = curves.mean(0), curves.std(0)
+            eps, m, sd = seed_averaged(runs)
             ax.plot(eps, m, label=r['model_id'])
-            ax.fill_between(eps, m - s, m + s, alpha=0.2)
-        for b in a.get('baseline', [])[:1]:
-            ax.plot(b['episodes'], b['mean_rewards'], 'k--', label='trajectory-space baseline')
-        ax.set_title(f'{fam}: mean reward vs episodes (std over seeds)')
+            ax.fill_between(eps, m - sd, m + sd, alpha=0.15)
+        if base:  # the baseline over the latent runs' budget (its whole run: figure_baseline)
+            eps, m, _ = seed_averaged(base)
+            keep = eps <= a['data_efficiency'].get('latent_budget', eps[-1])
+            ax.plot(eps[keep], m[keep], 'k--', label='trajectory-space baseline')
+        ax.set_title(f'{fam}: mean reward vs episodes (mean and std over seeds)')
         ax.set_xlabel('episodes')
         ax.set_ylabel('mean reward')
-        ax.legend(fontsize=7)
+        ax.legend(fontsize=7, ncol=2)
     fig.tight_layout()
     figs['figure3'] = 'figure3_learning_curves.png'
     fig.savefig(out / figs['figure3'], dpi=110)
@@ -213,7 +278,124 @@ def _figures(folder: Path, out: Path, a: dict) -> dict[str, str]:
     figs['figure5'] = 'figure5_precision_recall.png'
     fig.savefig(out / figs['figure5'], dpi=110)
     plt.close(fig)
+
+    if base:
+        fig, ax = plt.subplots(figsize=(6, 4))
+        eps, m, sd = seed_averaged(base)
+        ax.plot(eps, m, 'k', label=f'trajectory-space baseline ({len(base)} seeds)')
+        ax.fill_between(eps, m - sd, m + sd, color='k', alpha=0.15)
+        best = max((r for r in rows if math.isfinite(r[LABEL])), key=lambda r: r[LABEL],
+                   default=None)
+        if best:
+            be, bm, _ = seed_averaged(load_runs(folder, best['model_id']))
+            ax.plot(be, bm, label=f"best latent model {best['model_id']}")
+        ax.axhline(a['data_efficiency']['reward_target'], color='grey', ls=':',
+                   label='reward target')
+        ax.set_xscale('log')
+        ax.set_xlabel('episodes (log)')
+        ax.set_ylabel('mean reward')
+        ax.set_title('data efficiency: latent EM vs direct trajectory search')
+        ax.legend(fontsize=7)
+        fig.tight_layout()
+        figs['baseline'] = 'figure_baseline.png'
+        fig.savefig(out / figs['baseline'], dpi=110)
+        plt.close(fig)
+
+    logs = {r['model_id']: folder / 'models' / r['model_id'] / 'training_log.csv' for r in rows}
+    if all(p.is_file() for p in logs.values()) and logs:
+        fig, axes = plt.subplots(1, 3, figsize=(15, 3.8))
+        for r in rows:
+            with open(logs[r['model_id']]) as f:
+                log = list(csv.DictReader(f))
+            ep = [int(x['epoch']) for x in log]
+            if r['family'] == 'vae':
+                axes[0].plot(ep, [float(x['kl']) for x in log], label=r['model_id'])
+                axes[1].plot(ep, [float(x['recon']) for x in log], label=r['model_id'])
+            else:
+                axes[2].plot(ep, [float(x['g_loss']) for x in log], label=r['model_id'])
+        for t in sorted({r['kl_threshold'] for r in rows if math.isfinite(r['kl_threshold'])}):
+            axes[0].axhline(t, color='grey', ls=':', lw=0.8)
+        axes[0].set_ylim(0, 10)
+        axes[0].set_title('beta-VAE KL per epoch (dotted: thresholds)')
+        axes[1].set_yscale('log')
+        axes[1].set_title('beta-VAE reconstruction MSE per epoch')
+        axes[2].set_title('InfoGAN G loss per epoch')
+        for x in axes:
+            x.set_xlabel('epoch')
+            x.legend(fontsize=6, ncol=3)
+        fig.tight_layout()
+        figs['training'] = 'figure_training_curves.png'
+        fig.savefig(out / figs['training'], dpi=100)
+        plt.close(fig)
     return figs
+
+
+def _verdict_table(a: dict) -> str:
+    pw = a.get('power', {})
+    head = (f"Models per family: VAE {pw.get('models', {}).get('vae', 0)}, GAN "
+            f"{pw.get('models', {}).get('infogan', 0)} (the paper: 9 each); seeds per label: "
+            f"{pw.get('min_seeds', 0)} (the paper: 3).  Label: the maximum over iterations of "
+            'the seed-averaged learning curve; the last column judges the same findings with '
+            "the max-over-seeds label.  Rule: a finding the paper reports as significant "
+            'agrees only with the same sign and p < 0.05 here.')
+    return head + '\n\n' + _table(a['findings'], ['finding', 'source', 'paper', 'rule',
+                                                  'this_run', 'verdict',
+                                                  'verdict_max_over_seeds'])
+
+
+def _prediction_md(a: dict) -> str:
+    pr = a.get('prediction') or {}
+    if 'error' in pr or not pr:
+        return f"n/a ({pr.get('error', 'no models')})"
+    return (f"{pr['model']} fitted on all models but one, predicting the one left out, for "
+            f"each of the {pr['n_models']} models (`predict_policy` scores a new model the "
+            'same way, without training a policy).\n\n' +
+            _table([{'MAE': pr['mae'], 'RMSE': pr['rmse'],
+                     'MAE of predicting the mean label': pr['trivial_mae'],
+                     'Spearman rho (predicted vs actual)': pr['spearman_rho'],
+                     'p': pr['spearman_p']}],
+                   ['MAE', 'RMSE', 'MAE of predicting the mean label',
+                    'Spearman rho (predicted vs actual)', 'p']) + '\n\n' +
+            _table(pr['per_model'], ['model_id', 'actual', 'predicted']))
+
+
+def _faithful_md(a: dict) -> str:
+    fe = a.get('faithful_em')
+    if not fe:
+        return 'Not run in this profile (faithful_seeds is empty).'
+    if 'error' in fe:
+        return f"n/a ({fe['error']})"
+    return (f"EM with eqs. (8)/(9) as written (KL weight 1, raw advantage A = r - V(z), no "
+            f"hard trust region, M-step on the current batch) on seed(s) {fe['seeds']}, "
+            'against the tuned defaults that produced the labels above (kl_coef 0.5, '
+            'standardised advantages, 1-nat trust region, 512-scene M-step buffer, tuned on '
+            'grid models).\n\n' +
+            _table([{'Spearman (same seeds)': fe['spearman_same_seeds'],
+                     'p': fe['spearman_same_seeds_p'],
+                     'Spearman (vs the 3-seed label)': fe['spearman_vs_label'],
+                     'p ': fe['spearman_vs_label_p'], 'models': fe['n_models']}],
+                   ['Spearman (same seeds)', 'p', 'Spearman (vs the 3-seed label)', 'p ',
+                    'models']) + '\n\n' +
+            _table(fe['models'], ['model_id', 'tuned_label', 'tuned_same_seeds',
+                                  'paper_em_label']) + '\n\n' +
+            'Correlation findings under each configuration (the faithful runs have fewer '
+            'seeds, so their verdicts are computed without the power rule):\n\n' +
+            _table(fe['findings'], ['finding', 'tuned', 'tuned_verdict', 'paper_em',
+                                    'paper_em_verdict', 'sign_survives']))
+
+
+SCOPE = (
+    "- The M-step's domain adaptation (Appendix C) is not implemented: the policy is trained "
+    'and evaluated in the same simulator.\n'
+    '- The robot, its camera, the demonstrations and the reward are substitutes: a pybullet '
+    'YuMi with a fixed camera, demonstrations from a minimum-jerk planner (a 3-parameter '
+    'family, so the data manifold is thin and precision/recall are small numbers), and the '
+    'terminal reward of the README.\n'
+    "- The study profile's generative-model epochs and learning rates deviate from the "
+    "paper's 10000 / 1000 epochs (generative_models/grid.py 'study': chosen from probe runs "
+    "on the study's data set; the training curves are plotted below).\n"
+    '- The labels come from the tuned EM configuration (defaults tuned on grid models); the '
+    'faithful-EM section shows what the literal eqs. (8)/(9) give.\n')
 
 
 def write_report(folder: Path, profile) -> Path:
@@ -224,15 +406,17 @@ def write_report(folder: Path, profile) -> Path:
     rows = a['models']
     vae = [r for r in rows if r['family'] == 'vae']
     gan = [r for r in rows if r['family'] == 'infogan']
-    t1 = ['model_id', 'latent_dim', 'kl_threshold', 'beta', 'kl', 'recon']
+    t1 = ['model_id', 'latent_dim', 'kl_threshold', 'beta', 'beta_frozen_epoch', 'kl', 'recon']
     t2 = ['model_id', 'latent_dim', 'info_lambda', 'g_loss', 'i_loss', 'm_loss']
     t5 = ['model_id', 'family', 'l3_mse', 'l3_rmse_x1000']
     allm = ['model_id', 'family', 'latent_dim', 'dip', 'dir', 'l3_mse', 'precision', 'recall',
-            'label', 'episodes_to_target']
+            LABEL, LABEL_MAX_OVER_SEEDS, 'n_seeds', 'episodes_to_target']
     _csv(out / 'table1_vae.csv', vae, t1)
     _csv(out / 'table2_infogan.csv', gan, t2)
     _csv(out / 'table5_l3.csv', rows, t5)
     _csv(out / 'models.csv', rows, allm)
+    _csv(out / 'findings.csv', a['findings'], ['key', 'finding', 'source', 'paper', 'rule',
+                                               'this_run', 'verdict', 'verdict_max_over_seeds'])
     corr_md = []
     for fam, table in a.get('family_tables', {}).items():
         cols = [c for c in table[0] if c != 'row']
@@ -269,15 +453,18 @@ def write_report(folder: Path, profile) -> Path:
                      'status': r['status']} for r in replay['evaluations']] +
                    [{'what': f'learning curve {r["run_id"]}', 'bag': '',
                      'status': r['status']} for r in replay['curves']])
+    extra_figs = [f'![{k}]({v})' for k, v in figs.items()
+                  if k not in ('figure3', 'figure4', 'figure5')]
     md = [f'# Campaign report: profile `{profile.name}`', '',
           f'Campaign folder `{folder}`; seed {profile.seed}; data set of '
           f'{profile.dataset_size} demonstrations; {len(rows)} generative models; policy seeds '
           f'{list(profile.policy_seeds)}; {profile.em_iterations} EM iterations of '
           f"{profile.em_batch_size} episodes. Every number below comes from this run's files "
           '(models/, metrics/, policies/).', '',
-          '## Findings compared with the paper', '',
-          _table([{**f, 'agrees': {True: 'yes', False: 'no', None: 'n/a'}[f['agrees']]}
-                  for f in a['findings']], ['finding', 'paper', 'this_run', 'agrees']), '',
+          '## Scope', '', SCOPE,
+          '## Findings compared with the paper', '', _verdict_table(a), '',
+          '## Prediction before training (leave one model out)', '', _prediction_md(a), '',
+          '## Faithful EM (eqs. 8/9 as written) vs the tuned defaults', '', _faithful_md(a), '',
           '## Table 1: beta-VAEs (last epoch)', '', _table(vae, t1), '',
           '## Table 2: InfoGANs (last epoch)', '', _table(gan, t2), '',
           '## Table 5: latent local linearity', '',
@@ -285,7 +472,9 @@ def write_report(folder: Path, profile) -> Path:
           "(m² and rad² mixed, as the paper's table says MSE); `l3_rmse_x1000` is the authors'"
           ' code convention, 1000·sqrt(MSE).', '', _table(rows, t5), '',
           '## All measures and labels', '',
-          'Label = maximum average reward during EM training, maximum over seeds.', '',
+          'label = maximum over iterations of the seed-averaged learning curve (the mean batch '
+          'reward of pi per iteration); label_max_over_seeds = maximum over seeds of each '
+          "seed's maximum (sensitivity); episodes_to_target on the seed-averaged curve.", '',
           _table(rows, allm), '',
           '## Tables 3 and 4: Pearson R, p-values and ARD lambda per family', '',
           '\n\n'.join(corr_md) or a.get('analysis_error', 'n/a'), '',
@@ -295,7 +484,7 @@ def write_report(folder: Path, profile) -> Path:
           _table([de], list(de)) if de else 'n/a', '',
           '## Figures', '',
           f'![Figure 3]({figs["figure3"]})', '', f'![Figure 4]({figs["figure4"]})', '',
-          f'![Figure 5]({figs["figure5"]})', '',
+          f'![Figure 5]({figs["figure5"]})', '', *extra_figs, '',
           '## Offline replay of the bags', '',
           'Every measure recomputed from the recorded evaluation samples and every learning '
           'curve rebuilt from the recorded episodes (`replay_bags`), compared with the online '

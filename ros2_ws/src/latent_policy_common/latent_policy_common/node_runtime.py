@@ -89,7 +89,36 @@ def finish_goal(node: Node, goal_handle, result, status: int, message: str, labe
     return result
 
 
+ORPHAN_GRACE_S = 15.0
+
+
+def _exit_when_orphaned(grace: float = ORPHAN_GRACE_S) -> None:
+    """For a node started with a parent-death signal (the campaign's and the tests' node
+    processes, latent_campaign.processes): once the parent is gone, give the node ``grace``
+    seconds to shut down on that SIGINT, then end the process.  A SIGINT that lands while a node
+    is still starting up can leave it waiting forever on a thread that never finishes; this
+    makes sure no orphan outlives its campaign."""
+    import ctypes
+    import os
+    try:
+        sig = ctypes.c_int(0)
+        ctypes.CDLL('libc.so.6', use_errno=True).prctl(2, ctypes.byref(sig))  # PR_GET_PDEATHSIG
+    except OSError:  # not Linux
+        return
+    if sig.value == 0:
+        return  # started by hand, a launch file or a container: no parent to outlive
+    parent = os.getppid()
+
+    def watch():
+        while os.getppid() == parent:
+            time.sleep(1.0)
+        time.sleep(grace)
+        os._exit(1)
+    threading.Thread(target=watch, name='orphan_watchdog', daemon=True).start()
+
+
 def run_node(factory: Callable[[], Node], args=None, num_threads: int = 4) -> None:
+    _exit_when_orphaned()
     rclpy.init(args=args)
     node = None
     try:

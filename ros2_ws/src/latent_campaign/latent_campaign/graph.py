@@ -140,10 +140,36 @@ def _thread_safe_action_client():
     raises ``ValueError: list.remove(x): x not in list`` in the sending thread, losing the goal
     handle of a goal the server accepted.  Seen with two policy workers: a done future is
     never added, and removing one that is not there is a no-op.
+
+    And ros2/rclpy#1123 (fixed upstream with a lock, not in this Jazzy wheel): a goal, cancel
+    or result response that the executor thread takes before the sending thread registered its
+    sequence number is dropped ('Ignoring unexpected goal response') and its future never
+    completes (seen under load: a goal accepted, its response lost, the campaign timed out).
+    Sending and handling responses hold one lock.
     """
     from rclpy.action import ActionClient
 
     class ThreadSafeActionClient(ActionClient):
+        def __init__(self, *args, **kwargs):
+            super().__init__(*args, **kwargs)
+            self._requests = threading.RLock()
+
+        def send_goal_async(self, *args, **kwargs):
+            with self._requests:
+                return super().send_goal_async(*args, **kwargs)
+
+        def _cancel_goal_async(self, goal_handle):
+            with self._requests:
+                return super()._cancel_goal_async(goal_handle)
+
+        def _get_result_async(self, goal_handle):
+            with self._requests:
+                return super()._get_result_async(goal_handle)
+
+        async def execute(self, taken_data):
+            with self._requests:
+                return await super().execute(taken_data)
+
         def add_future(self, future):
             if not future.done():
                 super().add_future(future)

@@ -37,17 +37,22 @@ def test_tiny_campaign_killed_mid_stage_resumes_and_reports(tmp_path, node_env):
     env = {**node_env, 'LP_CAMPAIGN_DOMAIN_ID': node_env['ROS_DOMAIN_ID']}
     proc = _start(folder, env)
     deadline = time.monotonic() + 300
-    # Kill it hard while the policy stage runs (its bag is open, its nodes are up).
-    while _stage_status(folder).get('policies') != 'running':
+    # Kill it hard while the policy stage runs: its bag is open, its nodes are up and a run
+    # has written its first iteration, with runs still to go.
+    def runs_done():
+        return len(list((folder / 'policies').glob('*/*/run.json')))
+
+    while not (_stage_status(folder).get('policies') == 'running' and
+               list((folder / 'policies').glob('*/*/log.jsonl'))):
         assert proc.poll() is None, (folder.parent / 'camp.out').read_text()[-3000:]
         assert time.monotonic() < deadline, 'campaign never reached the policies stage'
-        time.sleep(0.2)
-    time.sleep(3.0)
+        time.sleep(0.05)
     proc.send_signal(signal.SIGKILL)
     proc.wait(30)
     status = _stage_status(folder)
     assert [status[s] for s in ('dataset', 'models', 'evaluation')] == ['done'] * 3
     assert status['policies'] == 'running'
+    assert runs_done() < 6
     finished_models = sorted(p.name for p in (folder / 'models').iterdir())
     time.sleep(2.0)  # its nodes got SIGINT from PR_SET_PDEATHSIG and shut down
 

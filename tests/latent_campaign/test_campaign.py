@@ -91,6 +91,20 @@ def test_tiny_campaign_killed_mid_stage_resumes_and_reports(tmp_path, node_env):
                          capture_output=True, text=True, timeout=300)
     assert out.returncode == 0, out.stdout + out.stderr
 
+    # Prediction before training: a model left out of the fit is scored from its measures,
+    # which predict_policy computes with the evaluator core and the study's settings; they
+    # equal the evaluator node's.
+    pred = tmp_path / 'pred.json'
+    out = subprocess.run([str(executable_path('latent_campaign', 'predict_policy')), '--study',
+                          str(folder), '--model', str(folder / 'models' / 'VAE5'), '--exclude',
+                          'VAE5', '--output', str(pred)], env=env, capture_output=True,
+                         text=True, timeout=300)
+    assert out.returncode == 0, out.stdout + out.stderr
+    got = json.loads(pred.read_text())
+    assert got['n_models'] == 5 and 0.0 <= got['predicted_label'] == got['predicted_label']
+    for k, v in got['measures'].items():
+        assert v == pytest.approx(metrics['measures'][k], rel=1e-9, abs=1e-12), k
+
     # The bags decode with an independent reader (mcap + mcap-ros2-support), file by file.
     from mcap.reader import make_reader
     from mcap_ros2.decoder import DecoderFactory

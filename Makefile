@@ -1,12 +1,13 @@
 # Two commands do everything on a fresh clone (each does its own set-up, idempotently):
 #   make quick   - the main job: the campaign's quick profile (runs/quick/)
 #   make test    - the whole test suite (lint + unit + graph tests)
+#   make mutation - mutation testing of the paper-critical cores (cosmic-ray; slow, not in test)
 SHELL := /bin/bash
 ENV := source scripts/env.sh
 PROFILE ?= quick
 RUN ?= runs/$(PROFILE)
 
-.PHONY: setup quick campaign test lint shell bench clean
+.PHONY: setup quick campaign test lint shell bench mutation clean
 
 setup:
 	@bash scripts/setup.sh
@@ -19,6 +20,10 @@ campaign: setup
 
 test: setup
 	@$(ENV) && bash scripts/test.sh
+
+# Bounded (MUTATION_ARGS, e.g. --targets linearity --budget-s 600); report in runs/mutation/.
+mutation: setup
+	@$(ENV) && nice -n 19 python scripts/mutation.py $(MUTATION_ARGS)
 
 lint: setup
 	@$(ENV) && ruff check .

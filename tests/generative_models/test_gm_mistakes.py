@@ -92,28 +92,21 @@ def _max_abs(a: list[torch.Tensor]) -> float:
 
 
 # lambda = 1 would hide a dropped factor; 0.1 and 3.5 are the quick grid's extremes.
+# 'g' fails on mistake 1 (lambda dropped from the information term of the G update), 'd' on
+# mistake 2 (dropped from the D/Q update).
 @pytest.mark.parametrize('info_lambda', [0.1, 3.5])
-def test_generator_update_weights_the_information_term_by_lambda(info_lambda):
-    """Mistake 1 (lambda dropped from the information term of the G update) fails here."""
+@pytest.mark.parametrize('update', ['g', 'd'])
+def test_update_weights_the_information_term_by_lambda(update, info_lambda):
     out, grads = _recorded_step(info_lambda)
-    _, ref_g, ref_info = _reference(info_lambda)
-    _, unweighted_g, _ = _reference(1.0)
+    ref_d, ref_g, ref_info = _reference(info_lambda)
+    unweighted_d, unweighted_g, _ = _reference(1.0)
+    ref, unweighted = {'g': (ref_g, unweighted_g), 'd': (ref_d, unweighted_d)}[update]
     # The test can tell: lambda = 1 instead of info_lambda moves the gradient well past the
     # tolerance used below.
-    assert _max_diff(ref_g, unweighted_g) > 100 * 1e-6 * _max_abs(ref_g)
-    assert _max_diff(grads['g'], ref_g) <= 1e-6 * _max_abs(ref_g)
-    # Table 2's I loss is the lambda-weighted term of eq. 12.
+    assert _max_diff(ref, unweighted) > 100 * 1e-6 * _max_abs(ref)
+    assert _max_diff(grads[update], ref) <= 1e-6 * _max_abs(ref)
+    # Table 2's I loss is the lambda-weighted term of eq. 12 (of the G step).
     assert out['i_loss'] == pytest.approx(ref_info, rel=1e-5)
-
-
-@pytest.mark.parametrize('info_lambda', [0.1, 3.5])
-def test_discriminator_q_update_weights_the_information_term_by_lambda(info_lambda):
-    """Mistake 2 (lambda dropped from the information term of the D/Q update) fails here."""
-    _, grads = _recorded_step(info_lambda)
-    ref_d, _, _ = _reference(info_lambda)
-    unweighted_d, _, _ = _reference(1.0)
-    assert _max_diff(ref_d, unweighted_d) > 100 * 1e-6 * _max_abs(ref_d)
-    assert _max_diff(grads['d'], ref_d) <= 1e-6 * _max_abs(ref_d)
 
 
 def test_information_gradients_are_linear_in_lambda():

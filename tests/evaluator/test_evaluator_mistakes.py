@@ -66,3 +66,23 @@ def test_affine_test_mse_uses_only_the_training_rows_for_the_fit():
     # Train and test rows interleaved in the arrays: the fit must not see the test rows.
     assert M.affine_test_mse(x, y, np.sort(train), np.sort(test)) == pytest.approx(0.02,
                                                                                    rel=1e-9)
+
+
+# --- input checks of local_linearity (found by make mutation: no test reached them) ----------
+def test_l3_rejects_neighbourhoods_that_do_not_match_the_settings():
+    settings = M.EvaluationSettings(measures=('l3',), l3_anchors=8, l3_points=20, l3_train=14)
+    hoods = _neighbourhoods(settings)
+    with pytest.raises(ValueError, match=r'missing \[1, 2, 3, 4, 5\], unexpected \[9\]'):
+        M.local_linearity({0: hoods[0], 9: hoods[1]}, settings)
+    short = dict(hoods)
+    short[3] = (hoods[3][0][:19], hoods[3][1][:19])
+    with pytest.raises(ValueError, match='L3 anchor 3: expected 20 points, got 19 latents'):
+        M.local_linearity(short, settings)
+    # l3_train = Na + 1 determines the affine map exactly; Na does not.
+    exact = M.EvaluationSettings(measures=('l3',), l3_anchors=2, l3_points=20,
+                                 l3_train=LATENT_DIM + 1)
+    assert M.local_linearity(_neighbourhoods(exact), exact).l3_mse >= 0.0
+    under = M.EvaluationSettings(measures=('l3',), l3_anchors=2, l3_points=20,
+                                 l3_train=LATENT_DIM)
+    with pytest.raises(ValueError, match='cannot fit an affine map of 3 latent dims'):
+        M.local_linearity(_neighbourhoods(under), under)

@@ -135,7 +135,9 @@ def test_l3_order_best_policies_and_data_efficiency():
     rows[-1]['label'] = 0.95  # a GAN is best
     assert F.best_policies_from_vaes({'models': rows})[1] == F.DISAGREES
     assert F.data_efficiency({'data_efficiency': {'ratio': 12.0}})[1] == F.AGREES
-    assert F.data_efficiency({'data_efficiency': {'ratio_at_least': 9.0}})[1] == F.DISAGREES
+    assert F.data_efficiency({'data_efficiency': {'ratio': 9.0}})[1] == F.DISAGREES
+    # A baseline stopped before 10x the latent episodes without reaching the target: no test.
+    assert F.data_efficiency({'data_efficiency': {'ratio_at_least': 9.0}})[1] == F.UNDERPOWERED
     assert F.data_efficiency({'data_efficiency': {'ratio_at_least': 10.0,
                                                   'baseline_episodes': 12000}})[1] == F.AGREES
 

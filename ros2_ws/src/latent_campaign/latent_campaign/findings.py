@@ -13,7 +13,9 @@ campaign's analysis and returns one row per finding with this run's number and a
 - ``disagrees``: anything else (the opposite sign, a different rank, an undefined R because
   the measure is constant over the family, a ratio below the claim);
 - ``underpowered``: the family has fewer than 9 models or the labels fewer than 3 seeds (the
-  paper's 9 + 9 models x 3 seeds); this run's numbers are still shown.
+  paper's 9 + 9 models x 3 seeds), or, for the data-efficiency claim, the baseline stopped
+  before 10x the latent episodes without reaching the target; this run's numbers are still
+  shown.
 
 Pure functions over plain dicts: no ROS, no files.
 """
@@ -171,8 +173,10 @@ def data_efficiency(a):
         return 'n/a (no latent model reached the reward target)', DISAGREES
     if ratio is not None:
         return f'{ratio:.1f}x fewer episodes to the target', AGREES if ratio >= 10 else DISAGREES
-    return (f'at least {bound:.1f}x (the baseline never reached the target in '
-            f"{de.get('baseline_episodes')} episodes)", AGREES if bound >= 10 else DISAGREES)
+    text = (f'at least {bound:.1f}x (the baseline never reached the target in '
+            f"{de.get('baseline_episodes')} episodes)")
+    # A baseline that stopped before 10x the latent episodes cannot show the claim either way.
+    return text, AGREES if bound >= 10 else UNDERPOWERED
 
 
 FIVE = ('dip', 'dir', 'l3_mse', 'precision', 'recall')

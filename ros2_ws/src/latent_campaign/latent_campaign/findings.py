@@ -170,6 +170,8 @@ def data_efficiency(a):
     de = a.get('data_efficiency', {})
     ratio, bound = de.get('ratio'), de.get('ratio_at_least')
     if ratio is None and bound is None:
+        if de.get('best_latent_model') and 'baseline_episodes' not in de:
+            return 'n/a (no baseline run)', UNDERPOWERED
         return 'n/a (no latent model reached the reward target)', DISAGREES
     if ratio is not None:
         return f'{ratio:.1f}x fewer episodes to the target', AGREES if ratio >= 10 else DISAGREES

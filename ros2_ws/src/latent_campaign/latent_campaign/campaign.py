@@ -20,6 +20,12 @@ item inside a stage is skipped when the stage is re-run):
     campaign --profile paper --output runs/paper        (the paper's sizes; GPU when present)
 
 The campaign folder holds ``manifest.json`` (config, seeds, versions, stage status).
+
+Ctrl-C (SIGINT) or SIGTERM once: no new work starts, every running CLI child and node is
+stopped (SIGINT, SIGKILL after a grace period, by PID), the stage is marked 'interrupted' with
+the items that were running, one line says how to resume, exit code 130.  Twice: everything
+started is killed at once.  Progress: a line per running job (epoch / EM iteration, loss /
+mean reward) and ETAs from measured rates (latent_campaign.progress).
 """
 from __future__ import annotations
 
@@ -36,11 +42,27 @@ import time
 import traceback
 import zlib
 
-from tqdm import tqdm
-
 from latent_campaign.manifest import DONE, Manifest
-from latent_campaign.processes import executable_path, share_file
+from latent_campaign.processes import (
+    STOP,
+    Interrupted,
+    executable_path,
+    share_file,
+    start_child,
+    stop_children,
+)
 from latent_campaign.profiles import PROFILES, Profile
+from latent_campaign.progress import (
+    Board,
+    EpisodeJobs,
+    Rates,
+    TrainingLogTail,
+    device_kind,
+    model_epochs,
+    model_seconds,
+    projection,
+    projection_lines,
+)
 from latent_campaign.stages import STAGES
 from latent_policy_common.files import read_json, write_json
 
@@ -55,6 +77,11 @@ class StageError(RuntimeError):
     pass
 
 
+def method_rate(stage: str) -> str:
+    """The rate key prefix of a policy stage's episodes (latent_campaign.progress)."""
+    return 'baseline' if stage == 'baseline' else 'latent'
+
+
 class Campaign:
     def __init__(self, profile: Profile, folder: Path, jobs: int = 2, device: str = 'auto'):
         self.profile, self.folder, self.jobs, self.device = profile, folder, jobs, device
@@ -66,6 +93,12 @@ class Campaign:
         self.logs = folder / 'logs'
         self.logs.mkdir(exist_ok=True)
         self._graph = None
+        self.board = Board()
+        self.rates = Rates(device_kind(device))
+        self.resume_command = f'campaign --profile {profile.name} --output {folder}'
+        self._stage = ''
+        self._stage_t0 = 0.0
+        self._interrupted_items: list[str] = []
 
     # --- paths -------------------------------------------------------------------------------
     @property
@@ -96,44 +129,116 @@ class Campaign:
     # --- running -----------------------------------------------------------------------------
     def run(self, only: list[str] | None = None) -> int:
         todo = [s for s in STAGES if (only is None or s in only)]
-        overall = tqdm(total=len(todo), desc='campaign', position=0, unit='stage',
-                       bar_format='{l_bar}{bar}| {n_fmt}/{total_fmt} stages [{elapsed}]')
+        board = self.board
+        board.campaign(len(todo))
+        interrupted = ''
         try:
             for stage in todo:
+                if STOP.requested:
+                    interrupted = interrupted or 'before ' + stage
+                    break
                 if self.manifest.status(stage) == DONE:
-                    overall.write(f'[campaign] {stage}: done already (skipped)')
-                    overall.update()
+                    board.write(f'[campaign] {stage}: done already (skipped)')
+                    board.stage_done()
                     continue
-                overall.set_postfix_str(stage)
                 self.manifest.start(stage)
-                t0 = time.monotonic()
+                self._stage, self._stage_t0 = stage, time.monotonic()
+                self.update_eta()
                 try:
-                    info = getattr(self, f'stage_{stage}')() or {}
-                except (StageError, RuntimeError, TimeoutError, OSError, ValueError) as e:
-                    self.manifest.fail(stage, time.monotonic() - t0, f'{type(e).__name__}: {e}')
+                    with STOP.raising():
+                        info = getattr(self, f'stage_{stage}')() or {}
+                except Exception as e:
+                    if isinstance(e, Interrupted) or STOP.requested:
+                        self.mark_interrupted()
+                        interrupted = stage
+                        break
+                    if not isinstance(e, (StageError, RuntimeError, TimeoutError, OSError,
+                                          ValueError)):
+                        raise
+                    self.manifest.fail(stage, time.monotonic() - self._stage_t0,
+                                       f'{type(e).__name__}: {e}')
                     with open(self.logs / 'campaign.log', 'a') as f:
                         f.write(f'stage {stage} failed:\n{traceback.format_exc()}\n')
-                    overall.write(f'[campaign] stage {stage} FAILED: {e}\n'
-                                  f'[campaign] finished stages are kept; re-run the same '
-                                  f'command to resume at {stage} (logs in {self.logs})')
+                    board.write(f'[campaign] stage {stage} FAILED: {e}\n'
+                                f'[campaign] finished stages are kept; re-run the same '
+                                f'command to resume at {stage} (logs in {self.logs})')
                     return 1
-                self.manifest.finish(stage, time.monotonic() - t0, **info)
-                overall.write(f'[campaign] {stage}: done in {time.monotonic() - t0:.1f} s')
-                overall.update()
+                finally:
+                    self._stage = ''
+                seconds = time.monotonic() - self._stage_t0
+                self.manifest.finish(stage, seconds, **info)
+                board.end_stage()
+                board.write(f'[campaign] {stage}: done in {seconds:.1f} s')
+                board.stage_done()
         finally:
-            overall.close()
+            board.close()
             self.close_graph()
+            if STOP.requested:
+                STOP.wait_stopped()
+            self.rates.save()
+        if interrupted:
+            print(self.resume_line(interrupted), file=sys.stderr, flush=True)
+            return 130
         print(f'[campaign] all stages done; report: {self.folder / "report" / "report.md"}')
         return 0
 
-    def run_cli(self, package: str, exe: str, args: list[str], log_name: str) -> None:
+    def mark_interrupted(self) -> None:
+        """The running stage is 'interrupted' (not failed), with the items that were running."""
+        self._interrupted_items = self.board.running()
+        if self._stage:
+            self.manifest.interrupt(self._stage, time.monotonic() - self._stage_t0,
+                                    STOP.signal_name, self._interrupted_items)
+
+    def resume_line(self, where: str) -> str:
+        items = self._interrupted_items
+        return (f'[campaign] interrupted by {STOP.signal_name or "a signal"} during {where}'
+                + (f' ({", ".join(items)} stopped; the rerun resumes each from its last '
+                   f'checkpoint)' if items else '')
+                + f'; finished work is kept. Resume with: {self.resume_command}')
+
+    def hard_stopped(self, signal_name: str) -> None:
+        """Second signal (processes.Stopper.hard_stop): record, say how to resume."""
+        self.mark_interrupted()
+        os.write(2, (self.resume_line(self._stage or 'the campaign') + '\n').encode())
+
+    def update_eta(self, stage_seconds: float | None = None) -> None:
+        """ETA of the stage (``stage_seconds`` when the stage knows it) and of the campaign
+        (plus the projected seconds of every later long stage that is not done)."""
+        proj = projection(self.profile, self.rates, self.jobs)
+        if stage_seconds is None and self._stage in proj:
+            full, _ = proj[self._stage]
+            stage_seconds = None if full is None else max(
+                0.0, full - (time.monotonic() - self._stage_t0))
+        later = [s for s in STAGES[STAGES.index(self._stage) + 1:]] if self._stage else []
+        rest = {s: proj[s][0] for s in later if s in proj and self.manifest.status(s) != DONE}
+        total = None if stage_seconds is None else stage_seconds + sum(
+            v for v in rest.values() if v is not None)
+        self.board.eta(stage_seconds, total, [s for s, v in rest.items() if v is None])
+
+    def run_cli(self, package: str, exe: str, args: list[str], log_name: str,
+                on_poll=None) -> None:
+        """Run an installed CLI (its own process group, PR_SET_PDEATHSIG) into
+        logs/<log_name>.log; ``on_poll()`` runs every 0.5 s while it runs.  A stop request
+        stops it (SIGINT, SIGKILL after the grace period) and raises Interrupted."""
+        STOP.check()
         cmd = [str(executable_path(package, exe))] + args
         with open(self.logs / f'{log_name}.log', 'ab') as out:
             out.write(f'$ {" ".join(cmd)}\n'.encode())
             out.flush()
-            rc = subprocess.call(cmd, stdout=out, stderr=subprocess.STDOUT,
-                                 stdin=subprocess.DEVNULL)
+            proc = start_child(cmd, stdout=out, stderr=subprocess.STDOUT)
+            try:
+                while True:
+                    try:
+                        rc = proc.wait(0.5)
+                        break
+                    except subprocess.TimeoutExpired:
+                        if on_poll is not None:
+                            on_poll()
+            except BaseException:  # Interrupted (main thread) or a failing on_poll
+                stop_children([proc], STOP.grace)
+                raise
         if rc != 0:
+            STOP.check()  # stopped by the signal: interrupted, not failed
             tail = (self.logs / f'{log_name}.log').read_text(errors='replace')[-1500:]
             raise StageError(f'{exe} exited with {rc}:\n{tail}')
 
@@ -214,34 +319,68 @@ class Campaign:
             if meta.get('size') == p.dataset_size and meta.get('seed') == p.seed:
                 return {'size': meta['size']}
             raise StageError(f'{self.dataset} holds another data set (size {meta.get("size")})')
-        with tqdm(total=1, desc='dataset', position=1, leave=False) as bar:
-            self.run_cli('yumi_sim_bridge', 'build_demonstrations',
-                         ['--output', str(self.dataset), '--size', str(p.dataset_size),
-                          '--seed', str(p.seed), '--no-progress'], 'dataset')
-            bar.update()
+        self.board.stage('dataset', 1, 0, 'data set')
+        self.run_cli('yumi_sim_bridge', 'build_demonstrations',
+                     ['--output', str(self.dataset), '--size', str(p.dataset_size),
+                      '--seed', str(p.seed), '--no-progress'], 'dataset')
+        self.board.item_done()
         return {'size': p.dataset_size}
 
     def stage_models(self):
         p = self.profile
         todo = [m for m in p.models if not (self.models_dir / m / 'spec.json').is_file()]
-        bar = tqdm(total=len(p.models), initial=len(p.models) - len(todo), desc='models',
-                   position=1, leave=False, unit='model')
+        self.board.stage('models', len(p.models), len(p.models) - len(todo), 'model')
+        left = {m: model_epochs(p, m) for m in todo}  # epochs still to train, for the ETA
+
+        started: set[str] = set()
+
+        def eta() -> None:
+            secs = [model_seconds(p, m, n, self.rates, started=m in started)
+                    for m, n in left.items()]
+            self.update_eta(None if None in secs else sum(secs) / max(1, min(
+                self.jobs, len(left))))
 
         def train(model_id: str) -> None:
-            epochs = p.vae_epochs if model_id.startswith('VAE') else p.gan_epochs
+            if STOP.requested:
+                return
+            epochs = model_epochs(p, model_id)
+            key = 'vae_epoch' if model_id.startswith('VAE') else 'gan_epoch'
+            log = TrainingLogTail(self.models_dir / model_id / 'training_log.csv')
+            self.board.job_start(model_id, epochs, 'epoch')
+            t0, trained = time.monotonic(), [0.0]  # wall clock; seconds in its epochs
+
+            def poll() -> None:
+                for row in log.rows():
+                    started.add(model_id)
+                    trained[0] += float(row['seconds'])
+                    self.rates.measure(key, float(row['seconds']), p.dataset_size / 1000)
+                    left[model_id] = epochs - int(row['epoch'])
+                    loss = ('loss', 'kl') if 'loss' in row else ('g_loss', 'd_real')
+                    self.board.job(model_id, int(row['epoch']),
+                                   ' '.join(f'{k} {float(row[k]):.4g}' for k in loss))
+                eta()
+
             self.run_cli('generative_models', 'train_generative_model',
                          ['--dataset', str(self.dataset), '--model', model_id,
                           '--output', str(self.models_dir),
                           '--profile', p.train_config,
                           '--epochs', str(epochs), '--seed', str(p.seed),
                           '--device', self.device, '--threads', '1', '--no-progress'],
-                         f'train_{model_id}')
-            bar.update()
+                         f'train_{model_id}', on_poll=poll)
+            poll()
+            # Start-up and finish (torch, data set, checkpoints, the final model) per model.
+            self.rates.measure('model_start', time.monotonic() - t0 - trained[0], 1)
+            left.pop(model_id, None)
+            self.board.job_end(model_id)
+            self.board.item_done()
 
-        with ThreadPoolExecutor(max_workers=max(1, self.jobs)) as pool:
+        pool = ThreadPoolExecutor(max_workers=max(1, self.jobs))
+        try:
             for f in [pool.submit(train, m) for m in todo]:
                 f.result()
-        bar.close()
+        finally:  # on a stop: queued trainings never start, running ones are being stopped
+            pool.shutdown(wait=True, cancel_futures=True)
+        STOP.check()
         return {'models': list(p.models)}
 
     def stage_evaluation(self):
@@ -254,9 +393,13 @@ class Campaign:
         client = g.action_client(EvaluateModel, 'evaluate_model')
         g.wait_for_action(client, 120.0)  # the nodes are up: their publishers exist
         bag = self.record('evaluation', EVAL_TOPICS)
-        bar = tqdm(total=len(p.models), initial=len(p.models) - len(todo), desc='evaluation',
-                   position=1, leave=False, unit='model')
-        for model_id in todo:
+        self.board.stage('evaluation', len(p.models), len(p.models) - len(todo), 'model')
+        rate_key = f'evaluation/{p.name}'
+        for k, model_id in enumerate(todo):
+            rate, _ = self.rates.get(rate_key)
+            self.update_eta(None if rate is None else rate * (len(todo) - k))
+            self.board.job_start(model_id, 0, '')
+            t0 = time.monotonic()
             goal = EvaluateModel.Goal(
                 model_id=model_id, seed=p.seed, dataset_path=str(self.dataset.resolve()),
                 output_dir=str((self.folder / 'metrics').resolve()), gamma=p.gamma,
@@ -265,13 +408,13 @@ class Campaign:
                 permutations=p.permutations, eta=p.eta, l3_anchors=p.l3_anchors,
                 l3_points=p.l3_points, l3_train=p.l3_train, l3_epsilon=p.l3_epsilon,
                 pr_samples=p.pr_samples, pr_k=p.pr_k)
-            bar.set_postfix_str(model_id)
-            res = g.run_action(client, goal, feedback=lambda f: bar.set_postfix_str(
-                f'{model_id} {f.stage} {f.progress:.0%}'))
+            res = g.run_action(client, goal, feedback=lambda f, m=model_id: self.board.job(
+                m, 0, f'{f.stage} {f.progress:.0%}'))
             if res.status != EvaluateModel.Result.STATUS_OK:
                 raise StageError(f'evaluation of {model_id} failed: {res.message}')
-            bar.update()
-        bar.close()
+            self.rates.measure(rate_key, time.monotonic() - t0, 1)
+            self.board.job_end(model_id)
+            self.board.item_done()
         self.flush_and_stop('evaluation')
         return {'models': list(p.models), 'bag': str(bag)}
 
@@ -305,17 +448,14 @@ class Campaign:
         topics = [f'{w}/{t}' if w else t for w in workers for t in POLICY_TOPICS]
         bag = self.record(stage, topics)
         best = self._track_best_episode(g, workers)
-        bar = tqdm(total=len(runs), initial=len(runs) - len(todo), desc=stage, position=1,
-                   leave=False, unit='run')
+        self.board.stage(stage, len(runs), len(runs) - len(todo), 'run')
+        jobs = EpisodeJobs(self.board, self.rates, f'{method_rate(stage)}_episode',
+                           {f'{run_name(m)}/{s}': iterations * p.em_batch_size
+                            for m, _, s in todo}, len(workers), self.update_eta)
         free: queue.Queue = queue.Queue()
         for w in workers:
             free.put(w)
-        status: dict[str, str] = {}
         failed: list[str] = []
-
-        def show(key, text):
-            status[key] = text
-            bar.set_postfix_str(' | '.join(status.values()))
 
         def train(model_id, method, seed):
             if failed:  # a run failed: start no new one, the stage fails with its reason
@@ -323,6 +463,8 @@ class Campaign:
             w = free.get()
             key = f'{run_name(model_id)}/{seed}'
             try:
+                STOP.check()  # stopping: start no new run
+                jobs.start(key, iterations)
                 out = self.policy_dir(run_name(model_id), seed)
                 goal = TrainPolicy.Goal(method=method,
                                         model_id='' if method != 'latent' else model_id,
@@ -330,8 +472,8 @@ class Campaign:
                                         batch_size=p.em_batch_size,
                                         reward_target=p.reward_target,
                                         output_dir=str(out.resolve()), em_config=em_config)
-                res = g.run_action(clients[w], goal, feedback=lambda f: show(
-                    key, f'{key} it {f.iteration}/{f.iterations} r={f.mean_reward:.3f}'))
+                res = g.run_action(clients[w], goal,
+                                   feedback=lambda f: jobs.feedback(key, f))
                 if res.status != TrainPolicy.Result.STATUS_OK:
                     failed.append(f'policy training {key} failed: {res.message}')
                     return
@@ -344,15 +486,13 @@ class Campaign:
                     'episodes': [int(e) for e in res.episodes],
                     'episodes_to_target': int(res.episodes_to_target),
                     'reward_target': p.reward_target})
-                status.pop(key, None)
-                bar.update()
+                jobs.done(key)
             finally:
                 free.put(w)
 
         with ThreadPoolExecutor(max_workers=len(workers)) as pool:
             for f in [pool.submit(train, *r) for r in todo]:
                 f.result()
-        bar.close()
         if failed:
             raise StageError('; '.join(failed))
         shown = self.showcase(g, best)
@@ -464,7 +604,10 @@ def main(argv=None) -> int:
     ap.add_argument('--device', default='auto', help='torch device: auto (GPU when present), '
                                                      'cpu, cuda')
     ap.add_argument('--log-level', default='WARNING')
+    ap.add_argument('--grace', type=float, default=5.0,
+                    help='seconds a stopped child gets after SIGINT before SIGKILL')
     args = ap.parse_args(argv)
+    STOP.install(grace=args.grace)  # Ctrl-C / SIGTERM from here on: a clean stop, exit 130
     logging.basicConfig(level=args.log_level, format='%(levelname)s %(name)s: %(message)s')
     os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
     folder = Path(args.output or f'runs/{args.profile}')
@@ -478,6 +621,14 @@ def main(argv=None) -> int:
     except ValueError as e:
         print(f'[campaign] {e}', file=sys.stderr)
         return 2
+    camp.resume_command = ' '.join(
+        ['campaign', '--profile', profile.name, '--output', str(folder)]
+        + (['--stages', *args.stages] if args.stages else [])
+        + ([f'--jobs {args.jobs}'] if args.jobs != 2 else [])
+        + ([f'--device {args.device}'] if args.device != 'auto' else []))
+    STOP.on_hard_stop = camp.hard_stopped
+    for line in projection_lines(profile, camp.rates, args.jobs):
+        print(line, flush=True)
     return camp.run(args.stages)
 
 

@@ -9,7 +9,7 @@ from pathlib import Path
 import threading
 import time
 
-from latent_campaign.processes import NodeProcess
+from latent_campaign.processes import STOP, NodeProcess
 
 log = logging.getLogger(__name__)
 
@@ -63,6 +63,7 @@ class Graph:
         return proc.stop() if proc else None
 
     def check_alive(self) -> None:
+        STOP.check()  # a stop request ends every wait on the graph (Interrupted)
         for name, p in self.procs.items():
             if not p.alive():
                 raise RuntimeError(f'node {name} exited with {p.proc.returncode}; last output:\n'

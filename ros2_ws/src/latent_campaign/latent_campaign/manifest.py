@@ -1,7 +1,8 @@
 """The campaign manifest: config, seeds, versions and per-stage status, written atomically.
 
 Re-running a campaign resumes at the first unfinished stage; a failed stage records which and
-why, and leaves the finished ones intact.
+why, and leaves the finished ones intact.  A stage stopped by SIGINT / SIGTERM is 'interrupted'
+(not failed): the signal and the items that were running are recorded, and the rerun resumes it.
 """
 from __future__ import annotations
 
@@ -15,6 +16,7 @@ from typing import Any
 from latent_policy_common.files import package_versions, read_json, write_json
 
 PENDING, RUNNING, DONE, FAILED = 'pending', 'running', 'done', 'failed'
+INTERRUPTED = 'interrupted'
 VERSIONED = ('ros-jazzy-rclpy', 'torch', 'pybullet', 'numpy', 'scipy', 'scikit-learn',
              'rosbags', 'opencv-python-headless', 'rtb-data')
 
@@ -69,4 +71,12 @@ class Manifest:
     def fail(self, stage: str, seconds: float, error: str) -> None:
         entry = self.data['stages'][stage]
         entry.update(status=FAILED, finished=_now(), seconds=round(seconds, 2), error=error)
+        self.save()
+
+    def interrupt(self, stage: str, seconds: float, signal_name: str,
+                  items: list[str]) -> None:
+        """``stage`` was stopped by ``signal_name`` while ``items`` ran (kept for the resume)."""
+        entry = self.data['stages'][stage]
+        entry.update(status=INTERRUPTED, finished=_now(), seconds=round(seconds, 2),
+                     signal=signal_name, interrupted_items=list(items))
         self.save()

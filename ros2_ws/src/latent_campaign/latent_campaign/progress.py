@@ -1,0 +1,413 @@
+"""Progress a person can read inside the campaign's long stages, and ETAs from measured rates.
+
+The display: the campaign bar, the stage bar under it and one line per running job (its epoch
+or EM iteration and its loss or mean reward).  On a terminal these are tqdm bars; elsewhere (a
+log file, CI, a test) each change is one plain line, at most one per job every ``interval``
+seconds plus every job's first and last, so a log shows the counts moving.
+
+Rates are seconds per unit of work on one job: ``vae_epoch`` / ``gan_epoch`` per epoch per
+1000 demonstrations (the trainings run ``--jobs`` side by side, so a rate includes their
+contention), ``latent_episode`` / ``baseline_episode`` per EM episode (simulation, generator and
+the EM update together), ``evaluation/<profile>`` per evaluated model.  Each rate comes from,
+in this order: what this campaign has measured so far, this machine's rates file (every
+campaign adds its measurements: ``$LP_RATES_FILE``, default
+``$XDG_CACHE_HOME/latent_campaign/rates.json``; one entry per device, cpu or cuda), and
+REFERENCE_RATES (measured on the 2-core development machine, CPU only).
+"""
+from __future__ import annotations
+
+import datetime as dt
+import os
+from pathlib import Path
+import sys
+import threading
+import time
+
+from latent_policy_common.files import read_json, write_json
+
+# Measured on the 2-core development machine (CPU), from the README's quick run (2000
+# demonstrations, 2 jobs): models 118 s for 3 x 150 VAE + 3 x 200 InfoGAN epochs side by side
+# = 0.11 s per epoch per 1000 demonstrations (both families alike there); policies 297 s for
+# 7200 episodes; baseline 65 s for 1200; evaluation 13 s for 6 models.
+_QUICK_RUN = "reference: the README's quick run on the 2-core dev machine"
+REFERENCE_RATES = {
+    'vae_epoch': (0.11, _QUICK_RUN),
+    'gan_epoch': (0.11, _QUICK_RUN),
+    'latent_episode': (0.041, _QUICK_RUN),
+    'baseline_episode': (0.054, _QUICK_RUN),
+    'evaluation/quick': (2.2, _QUICK_RUN),
+}
+
+
+def rates_file() -> Path:
+    env = os.environ.get('LP_RATES_FILE')
+    if env:
+        return Path(env)
+    cache = os.environ.get('XDG_CACHE_HOME') or os.path.join(Path.home(), '.cache')
+    return Path(cache) / 'latent_campaign' / 'rates.json'
+
+
+def device_kind(device: str) -> str:
+    """'cuda' or 'cpu': the kind of device the trainings of ``--device`` run on."""
+    if device == 'cpu':
+        return 'cpu'
+    if device.startswith('cuda'):
+        return 'cuda'
+    import torch
+    return 'cuda' if torch.cuda.is_available() else 'cpu'
+
+
+class TrainingLogTail:
+    """New rows of a training's CSV log (generative_models.training writes one per epoch and
+    rewrites the file with its history when a training resumes)."""
+
+    def __init__(self, path: Path):
+        self.path, self._inode, self._offset, self._header = path, None, 0, None
+        self._last_epoch = 0
+
+    def rows(self) -> list[dict[str, str]]:
+        try:
+            st = self.path.stat()
+            if st.st_ino != self._inode or st.st_size < self._offset:
+                self._inode, self._offset, self._header = st.st_ino, 0, None
+            with open(self.path, 'rb') as f:
+                f.seek(self._offset)
+                chunk = f.read()
+        except FileNotFoundError:
+            return []
+        end = chunk.rfind(b'\n') + 1  # a row still being written waits for the next call
+        self._offset += end
+        out = []
+        for line in chunk[:end].decode().splitlines():
+            if not line:
+                continue
+            cells = line.split(',')
+            if self._header is None:
+                self._header = cells
+                continue
+            row = dict(zip(self._header, cells))
+            if int(row['epoch']) > self._last_epoch:  # rows of a resumed history come again
+                self._last_epoch = int(row['epoch'])
+                out.append(row)
+        return out
+
+
+def format_duration(seconds: float | None) -> str:
+    if seconds is None:
+        return '?'
+    s = int(round(seconds))
+    if s < 90:
+        return f'{s} s'
+    if s < 5400:
+        return f'{s / 60:.0f} min'
+    return f'{s / 3600:.1f} h'
+
+
+class Rates:
+    """Seconds per unit of work: measured here, on this machine before, or the reference."""
+
+    def __init__(self, device_kind: str, path: Path | None = None):
+        self.device_kind, self.path = device_kind, path or rates_file()
+        try:
+            self.machine = read_json(self.path)
+        except (FileNotFoundError, ValueError):
+            self.machine = {}
+        self.sums: dict[str, list[float]] = {}  # key -> [seconds, units] measured here
+        self._lock = threading.Lock()  # measured from the jobs' threads
+
+    def measure(self, key: str, seconds: float, units: float) -> None:
+        if seconds > 0 and units > 0:
+            with self._lock:
+                s = self.sums.setdefault(key, [0.0, 0.0])
+                s[0] += seconds
+                s[1] += units
+
+    def get(self, key: str, device_kind: str | None = None) -> tuple[float | None, str]:
+        kind = device_kind or self.device_kind
+        with self._lock:
+            mine = list(self.sums[key]) if key in self.sums else None
+        if kind == self.device_kind and mine is not None:
+            return mine[0] / mine[1], 'measured by this campaign'
+        entry = self.machine.get(kind, {}).get(key)
+        if entry:
+            return float(entry['value']), f'this machine, {entry["measured"]}'
+        if kind == 'cpu' and key in REFERENCE_RATES:
+            return REFERENCE_RATES[key]
+        return None, 'not measured'
+
+    def save(self) -> None:
+        """Add this campaign's measurements to the machine's rates file."""
+        if not self.sums:
+            return
+        now = dt.datetime.now(dt.timezone.utc).isoformat(timespec='seconds')
+        try:
+            data = read_json(self.path)
+        except (FileNotFoundError, ValueError):
+            data = {}
+        entries = data.setdefault(self.device_kind, {})
+        with self._lock:
+            sums = dict(self.sums)
+        for key, (sec, units) in sums.items():
+            entries[key] = {'value': sec / units, 'measured': now}
+        try:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            write_json(self.path, data)
+        except OSError:
+            pass  # a read-only home only loses the projection for next time
+
+
+def _episodes(profile, stage: str) -> int:
+    """EM episodes of a policy stage of ``profile``."""
+    if stage == 'baseline':
+        seeds = profile.baseline_seeds or profile.policy_seeds
+        iters = profile.baseline_iterations or profile.em_iterations
+        return len(seeds) * iters * profile.em_batch_size if profile.baseline else 0
+    seeds = profile.faithful_seeds if stage == 'faithful_em' else profile.policy_seeds
+    return len(profile.models) * len(seeds) * profile.em_iterations * profile.em_batch_size
+
+
+def model_seconds(profile, model_id: str, epochs_left: int, rates: Rates,
+                  device_kind: str | None = None, started: bool = False) -> float | None:
+    """Seconds ``model_id`` still needs for ``epochs_left`` (plus its start-up and finish:
+    loading torch and the data set, writing the model, ``model_start``, unless ``started``)."""
+    key = 'vae_epoch' if model_id.startswith('VAE') else 'gan_epoch'
+    rate, _ = rates.get(key, device_kind)
+    start = 0.0 if started else (rates.get('model_start', device_kind)[0] or 0.0)
+    return None if rate is None else start + rate * epochs_left * profile.dataset_size / 1000
+
+
+def model_epochs(profile, model_id: str) -> int:
+    return profile.vae_epochs if model_id.startswith('VAE') else profile.gan_epochs
+
+
+def projection(profile, rates: Rates, jobs: int, device_kind: str | None = None
+               ) -> dict[str, tuple[float | None, str]]:
+    """Projected seconds per long stage of ``profile`` and where the rates come from."""
+    kind = device_kind or rates.device_kind
+    out: dict[str, tuple[float | None, str]] = {}
+    per_model = [model_seconds(profile, m, model_epochs(profile, m), rates, kind)
+                 for m in profile.models]
+    sources = sorted({rates.get(k, kind)[1] for k in ('vae_epoch', 'gan_epoch')})
+    out['models'] = (None if None in per_model else sum(per_model) / max(1, min(
+        jobs, len(profile.models))), '; '.join(sources))
+    rate, src = rates.get(f'evaluation/{profile.name}', kind)
+    out['evaluation'] = (None if rate is None else rate * len(profile.models), src)
+    # Policy runs train on ``jobs`` workers side by side; a rate is one worker's.
+    workers = max(1, jobs)
+    for stage in ('policies', 'baseline', 'faithful_em'):
+        rate, src = rates.get(f'{"baseline" if stage == "baseline" else "latent"}_episode',
+                              kind)
+        episodes = _episodes(profile, stage)
+        if episodes:
+            out[stage] = (None if rate is None else rate * episodes / workers, src)
+    return out
+
+
+def projection_lines(profile, rates: Rates, jobs: int) -> list[str]:
+    """'<profile> profile on this machine: about N h (...)' and the same with a GPU."""
+    lines = []
+    for kind, where in (('cpu', 'on this machine (CPU)'), ('cuda', 'with a GPU')):
+        proj = projection(profile, rates, jobs, kind)
+        known = {s: v for s, (v, _) in proj.items() if v is not None}
+        if not known:
+            lines.append(f'[campaign] {profile.name} profile {where}: not measured yet (no '
+                         f'{kind} rates in {rates.path})')
+            continue
+        parts = ', '.join(f'{s} {format_duration(v)}' for s, v in known.items())
+        missing = [s for s, (v, _) in proj.items() if v is None]
+        lines.append(f'[campaign] {profile.name} profile {where}: about '
+                     f'{format_duration(sum(known.values()))} ({parts}'
+                     + (f'; {", ".join(missing)} not measured' if missing else '') + ')')
+        by_source: dict[str, list[str]] = {}
+        for stage, (v, src) in proj.items():
+            if v is not None:
+                by_source.setdefault(src, []).append(stage)
+        lines.append('[campaign]   rates: ' + '; '.join(
+            f'{", ".join(stages)} from {src}' for src, stages in by_source.items()))
+    return lines
+
+
+class Board:
+    """The campaign bar, the stage bar and one line per running job (epoch / iteration and
+    loss / reward); an ETA for the stage and for the campaign."""
+
+    def __init__(self, tty: bool | None = None, stream=None, interval: float = 2.0):
+        self.stream = stream or sys.stderr
+        self.tty = self.stream.isatty() if tty is None else tty
+        self.interval = interval
+        self.jobs: dict[str, dict] = {}
+        self.stage_name = ''
+        self.stage_eta: float | None = None
+        self.campaign_eta: float | None = None
+        self.unmeasured: list[str] = []
+        self._bars: dict[str, object] = {}
+        self._overall = None
+        self._stage_bar = None
+        self._stage_done = self._stage_total = 0
+        self._lock = threading.RLock()  # jobs report from their own threads
+
+    # --- plain lines -------------------------------------------------------------------------
+    def write(self, line: str) -> None:
+        with self._lock:
+            if self.tty:
+                from tqdm import tqdm
+                tqdm.write(line, file=self.stream)
+            else:
+                print(line, file=self.stream, flush=True)
+
+    def _eta_text(self) -> str:
+        more = f' + {", ".join(self.unmeasured)}' if self.unmeasured else ''
+        return (f'ETA stage {format_duration(self.stage_eta)}, campaign '
+                f'{format_duration(self.campaign_eta)}{more}')
+
+    # --- the campaign and the stage ----------------------------------------------------------
+    def campaign(self, total_stages: int) -> None:
+        with self._lock:
+            if self.tty:
+                from tqdm import tqdm
+                self._overall = tqdm(total=total_stages, desc='campaign', position=0,
+                                     unit='stage', file=self.stream,
+                                     bar_format='{l_bar}{bar}| {n_fmt}/{total_fmt} stages '
+                                                '[{elapsed}] {postfix}')
+
+    def stage_done(self) -> None:
+        with self._lock:
+            if self._overall is not None:
+                self._overall.update()
+
+    def stage(self, name: str, total: int, done: int, unit: str) -> None:
+        with self._lock:
+            self.end_stage()
+            self.stage_name, self._stage_total, self._stage_done = name, total, done
+            if self.tty:
+                from tqdm import tqdm
+                self._stage_bar = tqdm(total=total, initial=done, desc=name, position=1,
+                                       leave=False, unit=unit, file=self.stream)
+                if self._overall is not None:
+                    self._overall.set_postfix_str(name)
+            else:
+                self.write(f'[progress] {name}: {done}/{total} {unit}s')
+
+    def item_done(self) -> None:
+        with self._lock:
+            self._stage_done += 1
+            if self._stage_bar is not None:
+                self._stage_bar.update()
+            else:
+                self.write(f'[progress] {self.stage_name}: {self._stage_done}/'
+                           f'{self._stage_total} done | {self._eta_text()}')
+
+    def eta(self, stage_s: float | None, campaign_s: float | None,
+            unmeasured: list[str] = ()) -> None:
+        """ETAs in seconds; ``unmeasured``: later stages without a rate (not in the sum)."""
+        with self._lock:
+            self.stage_eta, self.campaign_eta = stage_s, campaign_s
+            self.unmeasured = list(unmeasured)
+            if self._overall is not None:
+                self._overall.set_postfix_str(f'{self.stage_name} | {self._eta_text()}',
+                                              refresh=False)
+
+    def end_stage(self) -> None:
+        with self._lock:
+            for key in list(self.jobs):
+                self.job_end(key)
+            if self._stage_bar is not None:
+                self._stage_bar.close()
+                self._stage_bar = None
+
+    def close(self) -> None:
+        with self._lock:
+            self.end_stage()
+            if self._overall is not None:
+                self._overall.close()
+                self._overall = None
+
+        # --- one line per running job ------------------------------------------------------------
+    def job_start(self, key: str, total: int, unit: str) -> None:
+        with self._lock:
+            self.jobs[key] = {'n': 0, 'total': total, 'unit': unit, 'text': '', 'shown': 0.0}
+            if self.tty:
+                from tqdm import tqdm
+                used = {b.pos for b in self._bars.values()}
+                pos = next(k for k in range(2, 3 + len(used)) if k not in used and -k not in used)
+                self._bars[key] = tqdm(total=total, desc=f'  {key}', unit=unit, leave=False,
+                                       position=pos, file=self.stream)
+
+    def job(self, key: str, n: int, text: str = '') -> None:
+        with self._lock:
+            j = self.jobs.get(key)
+            if j is None:
+                return
+            reached = 0 < j['total'] <= n and j['n'] < j['total']  # always show the last one
+            j['n'], j['text'] = n, text
+            bar = self._bars.get(key)
+            if bar is not None:
+                bar.n = n
+                bar.set_postfix_str(text, refresh=False)
+                bar.refresh()
+                return
+            now = time.monotonic()
+            if now - j['shown'] >= self.interval or reached:
+                j['shown'] = now
+                count = f'{j["unit"]} {n}/{j["total"]} ' if j['total'] else ''
+                self.write(f'[progress] {self.stage_name}: {key} {count}{text} | '
+                           f'{self._eta_text()}')
+
+    def job_end(self, key: str) -> None:
+        with self._lock:
+            self.jobs.pop(key, None)
+            bar = self._bars.pop(key, None)
+            if bar is not None:
+                bar.close()
+
+    def running(self) -> list[str]:
+        with self._lock:
+            return list(self.jobs)
+
+
+class EpisodeJobs:
+    """Policy runs on the board: a line per running run (EM iteration, episodes, mean reward,
+    from the trainer's action feedback), the per-episode rate and the stage's ETA."""
+
+    def __init__(self, board: Board, rates: Rates, rate_key: str, episodes: dict[str, int],
+                 workers: int, on_eta):
+        self.board, self.rates, self.rate_key = board, rates, rate_key
+        self.left = dict(episodes)  # run key -> episodes still to train
+        self.workers, self.on_eta = max(1, workers), on_eta
+        self._last: dict[str, tuple[float, int]] = {}
+        self._lock = threading.RLock()  # feedback comes on the executor's threads
+
+    def start(self, key: str, iterations: int) -> None:
+        with self._lock:
+            self.board.job_start(key, iterations, 'iteration')
+            self.eta()
+
+    def feedback(self, key: str, f) -> None:
+        """``f``: a TrainPolicy feedback (iteration, iterations, episodes, mean_reward).  The
+        rate is measured between feedbacks: a run's first iteration also holds its start-up
+        (and a resumed run's first feedback counts the episodes of its earlier attempt)."""
+        with self._lock:
+            now, episodes = time.monotonic(), int(f.episodes)
+            if key in self._last:
+                t, before = self._last[key]
+                self.rates.measure(self.rate_key, now - t, episodes - before)
+            if key in self.left:
+                new = episodes - self._last.get(key, (0.0, 0))[1]
+                self.left[key] = max(0, self.left[key] - new)
+            self._last[key] = (now, episodes)
+            self.board.job(key, int(f.iteration), f'episodes {int(f.episodes)} mean reward '
+                                                  f'{f.mean_reward:.3f}')
+            self.eta()
+
+    def done(self, key: str) -> None:
+        with self._lock:
+            self.left.pop(key, None)
+            self.board.job_end(key)
+            self.board.item_done()
+            self.eta()
+
+    def eta(self) -> None:
+        with self._lock:
+            rate, _ = self.rates.get(self.rate_key)
+            self.on_eta(None if rate is None else
+                        rate * sum(self.left.values()) / min(self.workers, max(1, len(self.left))))

@@ -1,0 +1,247 @@
+"""The campaign under a user's hands: one SIGINT (a terminal's Ctrl-C, sent to the campaign's
+process group) or one SIGTERM (``kill``, ``docker stop``) during the models stage and again
+during the policies stage of the tiny profile stops everything it started within a bound, with
+exit code 130, no traceback and no surviving process (checked by the PIDs collected from /proc
+before the signal); the manifest marks the stage 'interrupted'; the rerun completes with the
+results of an uninterrupted run; the progress lines show epoch and iteration counts moving.
+A trainer CLI stopped by SIGINT resumes from its last checkpoint without repeating epochs."""
+from __future__ import annotations
+
+import csv
+import json
+import os
+from pathlib import Path
+import re
+import signal
+import subprocess
+import time
+
+import pytest
+
+from latent_campaign.processes import executable_path
+
+pytestmark = pytest.mark.slow
+
+STOP_BOUND_S = 60.0  # grace 5 s, the nodes' shutdown; 33 s measured at load 14, nice 19
+RESULT_STAGES = ('dataset', 'models', 'evaluation', 'policies', 'baseline', 'faithful_em')
+
+
+# --- processes, from /proc ---------------------------------------------------------------------
+def _stat(pid: int) -> tuple[int, str, int] | None:
+    """(ppid, state, start time) of a live process, None when it is gone."""
+    try:
+        text = Path(f'/proc/{pid}/stat').read_text()
+    except (FileNotFoundError, ProcessLookupError):
+        return None
+    fields = text[text.rindex(')') + 2:].split()
+    return int(fields[1]), fields[0], int(fields[19])
+
+
+def _descendants(root: int) -> dict[int, int]:
+    """pid -> start time of every live descendant of ``root``."""
+    children: dict[int, list[int]] = {}
+    starts: dict[int, int] = {}
+    for entry in Path('/proc').iterdir():
+        if entry.name.isdigit() and (st := _stat(int(entry.name))) is not None:
+            children.setdefault(st[0], []).append(int(entry.name))
+            starts[int(entry.name)] = st[2]
+    out, todo = {}, [root]
+    while todo:
+        for c in children.get(todo.pop(), []):
+            out[c] = starts[c]
+            todo.append(c)
+    return out
+
+
+def _survivors(pids: dict[int, int]) -> list[int]:
+    """The processes of ``pids`` that still run (same PID and start time, not a zombie)."""
+    return [p for p, start in pids.items()
+            if (st := _stat(p)) is not None and st[2] == start and st[1] != 'Z']
+
+
+def _sigint_default() -> None:
+    """A test run from a background job may inherit an ignored SIGINT; a terminal's is not."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
+# --- the campaign as a user runs it -------------------------------------------------------------
+class Campaign:
+    def __init__(self, folder: Path, env: dict, stages=None):
+        self.folder, self.env = folder, env
+        self.out = folder.parent / f'{folder.name}.out'
+        self.stages = list(stages or [])
+
+    def start(self) -> subprocess.Popen:
+        self.mark = self.out.stat().st_size if self.out.exists() else 0
+        cmd = [str(executable_path('latent_campaign', 'campaign')), '--profile', 'tiny',
+               '--output', str(self.folder)] + (['--stages', *self.stages] if self.stages
+                                                 else [])
+        # A session of its own, as a shell's foreground job: killpg reaches what a terminal's
+        # Ctrl-C reaches.
+        self.proc = subprocess.Popen(cmd, env=self.env, stdout=open(self.out, 'ab'),
+                                     stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
+                                     start_new_session=True, preexec_fn=_sigint_default)
+        return self.proc
+
+    def output(self) -> str:
+        return self.out.read_bytes()[self.mark:].decode(errors='replace')
+
+    def wait_for(self, pattern: str, timeout: float = 1200.0) -> re.Match:
+        end = time.monotonic() + timeout
+        while time.monotonic() < end:
+            if m := re.search(pattern, self.output()):
+                return m
+            assert self.proc.poll() is None, f'exited {self.proc.returncode}:\n' \
+                                             f'{self.output()[-3000:]}'
+            time.sleep(0.2)
+        raise AssertionError(f'no {pattern!r} within {timeout} s:\n{self.output()[-3000:]}')
+
+    def finish(self, timeout: float = 1800.0) -> int:
+        rc = self.proc.wait(timeout)
+        assert rc == 0, self.output()[-4000:]
+        return rc
+
+    def stages_status(self) -> dict:
+        return json.loads((self.folder / 'manifest.json').read_text())['stages']
+
+    def interrupt(self, sig: int, stage: str) -> dict:
+        """``sig`` as a user sends it; checks the clean stop and returns the stage entry."""
+        pids = _descendants(self.proc.pid)
+        assert len(pids) >= 2, pids  # trainings, or the nodes of the graph
+        t0 = time.monotonic()
+        if sig == signal.SIGINT:
+            os.killpg(self.proc.pid, signal.SIGINT)  # Ctrl-C: the foreground process group
+        else:
+            self.proc.send_signal(sig)  # kill -TERM <pid>
+        rc = self.proc.wait(STOP_BOUND_S + 30)
+        took = time.monotonic() - t0
+        out = self.output()
+        assert rc == 130, out[-3000:]
+        assert took < STOP_BOUND_S, f'{took:.1f} s to stop'
+        assert _survivors(pids) == [], {p: _stat(p) for p in _survivors(pids)}
+        assert 'Traceback' not in out, out[-3000:]
+        resume = [ln for ln in out.splitlines() if 'Resume with: campaign --profile tiny' in ln]
+        assert len(resume) == 1 and f'during {stage}' in resume[0], out[-2000:]
+        entry = self.stages_status()[stage]
+        assert entry['status'] == 'interrupted', entry
+        assert entry['signal'] == signal.Signals(sig).name
+        return entry
+
+
+def _results(folder: Path) -> dict:
+    """Every number the study keeps: metrics and learning curves (run.json) and the models'
+    final losses."""
+    out = {}
+    for f in sorted((folder / 'metrics').glob('*.json')):
+        if f.name != 'analysis.json':
+            out[f'metrics/{f.stem}'] = json.loads(f.read_text())['measures']
+    for f in sorted((folder / 'policies').glob('*/*/run.json')):
+        out[str(f.relative_to(folder))] = json.loads(f.read_text())
+    for f in sorted((folder / 'models').glob('*/spec.json')):
+        spec = json.loads(f.read_text())
+        out[str(f.relative_to(folder))] = (spec['final_losses'], spec.get('weights_sha256'))
+    return out
+
+
+def _moving(out: str, stage: str, unit: str) -> dict[str, list[int]]:
+    counts: dict[str, list[int]] = {}
+    for key, n in re.findall(rf'\[progress\] {stage}: (\S+) {unit} (\d+)/\d+', out):
+        counts.setdefault(key, []).append(int(n))
+    return counts
+
+
+@pytest.fixture(scope='module')
+def reference(tmp_path_factory):
+    """An uninterrupted tiny campaign up to the last policy stage: the results to
+    reproduce."""
+    from lp_testing import domain_id_for_test
+    folder = tmp_path_factory.mktemp('ref') / 'refcamp'
+    env = _env(domain_id_for_test(190), folder.parent)
+    run = Campaign(folder, env, stages=RESULT_STAGES)
+    run.start()
+    run.finish()
+    return _results(folder)
+
+
+def _env(domain_id: int, tmp: Path) -> dict:
+    env = dict(os.environ)
+    env.update(ROS_DOMAIN_ID=str(domain_id), LP_CAMPAIGN_DOMAIN_ID=str(domain_id),
+               ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST', PYTHONUNBUFFERED='1',
+               LP_RATES_FILE=str(tmp / 'rates.json'))
+    env.pop('_ROS_WHEELS_BOOTSTRAP_COMPLETE', None)
+    return env
+
+
+@pytest.mark.timeout(3600)  # ~90 s a campaign when idle; a loaded 2-core machine: 10x
+@pytest.mark.parametrize('sig', [signal.SIGINT, signal.SIGTERM], ids=['SIGINT', 'SIGTERM'])
+def test_one_signal_stops_everything_and_the_rerun_completes(sig, reference, tmp_path,
+                                                             ros_domain_id):
+    folder = tmp_path / 'sigcamp'  # its own ROS namespace
+    run = Campaign(folder, _env(ros_domain_id, tmp_path))
+    run.start()
+    run.wait_for(r'\[campaign\] tiny profile on this machine \(CPU\): about .*')
+    assert 'rates:' in run.output()
+
+    # 1. In the models stage, while trainings run (an epoch line has been shown).
+    run.wait_for(r'\[progress\] models: \S+ epoch [1-9]\d*/\d+ loss')
+    entry = run.interrupt(sig, 'models')
+    assert entry['interrupted_items'] and set(entry['interrupted_items']) <= {
+        'VAE1', 'VAE5', 'VAE9', 'GAN1', 'GAN5', 'GAN9'}, entry
+    assert run.stages_status()['dataset']['status'] == 'done'
+
+    # 2. The rerun resumes there; stopped again in the policies stage, mid-run.
+    run.start()
+    run.wait_for(r'\[campaign\] dataset: done already')
+    m = run.wait_for(r'\[progress\] policies: (\S+) iteration 1/3 episodes')
+    entry = run.interrupt(sig, 'policies')
+    key = m.group(1)
+    assert key in entry['interrupted_items'], entry  # with the run on the other worker
+    assert run.stages_status()['models']['status'] == 'done'
+
+    # 3. The rerun completes; the interrupted policy run resumes from its checkpoint: its
+    # first progress line is past iteration 1.
+    run.start()
+    run.finish()
+    assert all(v['status'] == 'done' for v in run.stages_status().values())
+    resumed = _moving(run.output(), 'policies', 'iteration')
+    assert key not in resumed or resumed[key][0] >= 2, resumed
+    assert _results(folder) == reference
+    replay = json.loads((folder / 'report' / 'replay.json').read_text())
+    assert {r['status'] for r in replay['evaluations'] + replay['curves']} == {'ok'}, replay
+
+    # Progress: epoch and iteration counts move; ETAs and the projection were shown.
+    text = run.out.read_text()
+    epochs = _moving(text, 'models', 'epoch')
+    assert any(len(set(v)) >= 2 for v in epochs.values()), epochs
+    iterations = _moving(text, 'policies', 'iteration')
+    assert any(len(set(v)) >= 2 for v in iterations.values()), iterations
+    assert re.search(r'ETA stage \d+ (s|min), campaign \d+', text), text[-2000:]
+
+
+def test_trainer_cli_stopped_by_sigint_resumes_from_its_last_checkpoint(demo_dataset,
+                                                                          tmp_path):
+    from generative_models.training import load_checkpoint
+    models = tmp_path / 'models'
+    cmd = [str(executable_path('generative_models', 'train_generative_model')), '--dataset',
+           str(demo_dataset), '--model', 'VAE1', '--output', str(models), '--profile', 'quick',
+           '--epochs', '20', '--checkpoint-every', '2', '--threads', '1', '--no-progress']
+    log_csv = models / 'VAE1' / 'training_log.csv'
+    env = {k: v for k, v in os.environ.items() if k != '_ROS_WHEELS_BOOTSTRAP_COMPLETE'}
+    proc = subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+                            start_new_session=True)
+    end = time.monotonic() + 900  # a loaded machine starts torch slowly
+    while not (log_csv.is_file() and len(log_csv.read_text().splitlines()) >= 4):  # 3 epochs
+        assert proc.poll() is None and time.monotonic() < end, proc.stderr.read()[-2000:]
+        time.sleep(0.05)
+    os.killpg(proc.pid, signal.SIGINT)
+    assert proc.wait(120) != 0
+    proc.stderr.close()
+    before = list(csv.DictReader(open(log_csv)))
+    done = load_checkpoint(models / 'VAE1' / 'checkpoint.pt')['epoch']
+    assert done % 2 == 0 and 2 <= done < 20 and len(before) >= done
+    rerun = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=900)
+    assert rerun.returncode == 0, rerun.stderr[-2000:]
+    assert f'resuming at epoch {done} of 20' in rerun.stderr
+    after = list(csv.DictReader(open(log_csv)))
+    assert [int(r['epoch']) for r in after] == list(range(1, 21))
+    assert after[:done] == before[:done]  # finished epochs are kept, not trained again

@@ -23,7 +23,10 @@ from latent_campaign.processes import executable_path
 pytestmark = pytest.mark.slow
 
 STOP_BOUND_S = 60.0  # grace 5 s, the nodes' shutdown; 33 s measured at load 14, nice 19
-RESULT_STAGES = ('dataset', 'models', 'evaluation', 'policies', 'baseline', 'faithful_em')
+# Up to the baseline: the faithful-EM runs (em_config 'paper') of two uninterrupted stages were
+# seen to differ from their second iteration on (2026-12-16, issue 17 note), so they are not
+# compared here.
+RESULT_STAGES = ('dataset', 'models', 'evaluation', 'policies', 'baseline')
 
 
 # --- processes, from /proc ---------------------------------------------------------------------
@@ -136,7 +139,8 @@ def _results(folder: Path) -> dict:
         if f.name != 'analysis.json':
             out[f'metrics/{f.stem}'] = json.loads(f.read_text())['measures']
     for f in sorted((folder / 'policies').glob('*/*/run.json')):
-        out[str(f.relative_to(folder))] = json.loads(f.read_text())
+        if not f.parent.parent.name.endswith('_paper_em'):
+            out[str(f.relative_to(folder))] = json.loads(f.read_text())
     for f in sorted((folder / 'models').glob('*/spec.json')):
         spec = json.loads(f.read_text())
         out[str(f.relative_to(folder))] = (spec['final_losses'], spec.get('weights_sha256'))
@@ -152,8 +156,7 @@ def _moving(out: str, stage: str, unit: str) -> dict[str, list[int]]:
 
 @pytest.fixture(scope='module')
 def reference(tmp_path_factory):
-    """An uninterrupted tiny campaign up to the last policy stage: the results to
-    reproduce."""
+    """An uninterrupted tiny campaign up to the baseline: the results to reproduce."""
     from lp_testing import domain_id_for_test
     folder = tmp_path_factory.mktemp('ref') / 'refcamp'
     env = _env(domain_id_for_test(190), folder.parent)

@@ -7,6 +7,7 @@ find_package(builtin_interfaces REQUIRED)
 find_package(std_msgs REQUIRED)
 find_package(sensor_msgs REQUIRED)
 find_package(geometry_msgs REQUIRED)
+find_package(trajectory_msgs REQUIRED)
 
 rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/Float32Tensor.msg"
@@ -14,6 +15,7 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/Episode.msg"
   "msg/EvaluationSamples.msg"
   "msg/ModelMetrics.msg"
+  "msg/SceneOutcome.msg"
   "srv/ResetScene.srv"
   "srv/ResetScenes.srv"
   "srv/ExecuteTrajectories.srv"
@@ -21,7 +23,8 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   "srv/SelectModel.srv"
   "action/TrainPolicy.action"
   "action/EvaluateModel.action"
-  DEPENDENCIES builtin_interfaces std_msgs sensor_msgs geometry_msgs
+  "action/PickObject.action"
+  DEPENDENCIES builtin_interfaces std_msgs sensor_msgs geometry_msgs trajectory_msgs
 )
 
 ament_export_dependencies(rosidl_default_runtime)

@@ -5,7 +5,7 @@
   <version>0.1.0</version>
   <description>Messages, services and actions of the latent-policy graph: scene reset, batched
     trajectory execution and generation, episodes, evaluation samples, metrics, policy training
-    and model evaluation actions.</description>
+    and model evaluation actions, the deployed policy's pick action and scene outcome.</description>
   <maintainer email="dev@latent-policy.invalid">latent-policy developers</maintainer>
   <license>MIT</license>
 
@@ -16,6 +16,7 @@
   <depend>std_msgs</depend>
   <depend>sensor_msgs</depend>
   <depend>geometry_msgs</depend>
+  <depend>trajectory_msgs</depend>
 
   <exec_depend>rosidl_default_runtime</exec_depend>
 

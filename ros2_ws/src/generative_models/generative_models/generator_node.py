@@ -10,6 +10,9 @@ Topics:
   model_info     (pub)   latent_policy_msgs/ModelInfo, latched (reliable, transient local)
 Wrong latent size, NaN/inf, an empty batch or an unknown model get an error status and the
 reason; the node keeps serving.
+Managed node (latent_policy_common.managed): configure loads the start-up model, cleanup frees
+the loaded models; services and topics work while active; ``autostart`` (default true)
+configures and activates at start-up; diagnostics on /diagnostics at 1 Hz.
 """
 from __future__ import annotations
 
@@ -18,14 +21,14 @@ import threading
 
 import numpy as np
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
-from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from std_msgs.msg import Float32MultiArray
 from trajectory_msgs.msg import JointTrajectory
 
 from generative_models.registry import CheckpointError, list_models, load_model, resolve_model_dir
 from latent_policy_common import conversions as cv
-from latent_policy_common.node_runtime import declare, guarded, run_node
+from latent_policy_common.managed import ManagedNode, run_managed_node
+from latent_policy_common.node_runtime import declare, guarded
 from latent_policy_msgs.msg import ModelInfo
 from latent_policy_msgs.srv import GenerateTrajectories, SelectModel
 
@@ -40,14 +43,16 @@ def model_info(model, folder) -> ModelInfo:
                      checkpoint=str(folder), spec_json=json.dumps(model.spec, default=str))
 
 
-class TrajectoryGeneratorNode(Node):
+class TrajectoryGeneratorNode(ManagedNode):
+
+    task = 'trajectory generation'
 
     def __init__(self):
         super().__init__('trajectory_generator')
         self.models_dir = declare(self, 'models_dir', 'runs/quick/models',
                                   'Registry folder holding models/<id>/', read_only=True)
-        initial = declare(self, 'model', '', 'Model served at start-up (id or folder)',
-                          read_only=True)
+        self.initial = declare(self, 'model', '', 'Model served at start-up (id or folder)',
+                               read_only=True)
         self.device = declare(self, 'device', 'cpu', 'Torch device: cpu | cuda | auto',
                               read_only=True)
         threads = int(declare(self, 'threads', 1, 'Torch CPU threads', read_only=True))
@@ -66,11 +71,29 @@ class TrajectoryGeneratorNode(Node):
                             callback_group=group)
         self.create_subscription(Float32MultiArray, 'latent_action', self.on_latent, RELIABLE,
                                  callback_group=group)
-        if initial:
-            self.select(initial)  # a bad start-up model is a configuration error: fail loudly
+
+    # --- lifecycle ------------------------------------------------------------------------
+    def load(self) -> None:
+        if self.initial:
+            self.select(self.initial)  # a bad start-up model fails configure (autostart: exit)
         self.get_logger().info(
             f'trajectory_generator ready: serving {self.model.model_id if self.model else "none"}'
             f' (models_dir {self.models_dir})')
+
+    def activated(self) -> None:
+        if self.model is not None:  # model_info published during configure was dropped
+            self.info_pub.publish(self.info(self.model))
+
+    def unload(self) -> None:
+        with self.lock:
+            self.cache.clear()
+            self.folders.clear()
+            self.model = None
+
+    def diagnostic_values(self) -> dict:
+        model = self.model
+        return {'model_id': model.model_id if model else '', 'models_dir': self.models_dir,
+                'models_cached': len({id(m) for m in self.cache.values()})}
 
     def select(self, key: str):
         with self.lock:
@@ -158,7 +181,7 @@ class TrajectoryGeneratorNode(Node):
 
 
 def main(args=None) -> None:
-    run_node(TrajectoryGeneratorNode, args=args)
+    run_managed_node(TrajectoryGeneratorNode, args=args)
 
 
 if __name__ == '__main__':

@@ -154,3 +154,32 @@ def joint_trajectory_to_array(msg) -> np.ndarray:
         raise ValueError(f'expected {contracts.NUM_STEPS} points of {contracts.NUM_JOINTS} '
                          f'velocities, got {out.shape}')
     return out
+
+
+def trajectory_to_controller_msg(traj: np.ndarray, positions: np.ndarray, stamp=None):
+    """(7, 79) velocities and the (80, 7) joint path q_0..q_79 they integrate to ->
+    trajectory_msgs/JointTrajectory as a ros2_control joint_trajectory_controller takes it:
+    point k at time_from_start (k + 1) * DT with positions q_{k+1} and velocities qdot_k."""
+    path = np.asarray(positions, dtype=np.float64)
+    if path.shape != (contracts.NUM_STEPS + 1, contracts.NUM_JOINTS):
+        raise ValueError(f'positions must be ({contracts.NUM_STEPS + 1}, '
+                         f'{contracts.NUM_JOINTS}), got {path.shape}')
+    msg = trajectory_to_joint_trajectory(traj, stamp)
+    for k, pt in enumerate(msg.points):
+        pt.positions = path[k + 1].tolist()
+    return msg
+
+
+def controller_msg_to_trajectory(msg) -> np.ndarray:
+    """A controller JointTrajectory -> validated (7, 79) float32 velocities (the executed
+    contract): joint names in chain order, 79 points of 7 finite velocities at (k + 1) * DT."""
+    traj = joint_trajectory_to_array(msg)
+    for k, pt in enumerate(msg.points):
+        t = pt.time_from_start.sec + pt.time_from_start.nanosec * 1e-9
+        if abs(t - (k + 1) * contracts.DT) > 1e-6:
+            raise ValueError(f'point {k} has time_from_start {t:.6f} s; expected '
+                             f'{(k + 1) * contracts.DT:.1f} s (steps of {contracts.DT} s)')
+        if len(pt.positions) not in (0, contracts.NUM_JOINTS):
+            raise ValueError(f'point {k} has {len(pt.positions)} positions; expected 0 or '
+                             f'{contracts.NUM_JOINTS}')
+    return contracts.check_trajectories(traj)[0]

@@ -12,6 +12,17 @@ Topics:
                         the request's publish_image) and on request (publish_camera)
   camera/camera_info    sensor_msgs/CameraInfo, with every image
 Service publish_camera (std_srvs/Trigger) renders the current scene and publishes it.
+As a robot controller (the deployed graph, issue 11):
+  right_arm_controller/joint_trajectory (sub)  trajectory_msgs/JointTrajectory, the ros2_control
+                        joint_trajectory_controller topic: 79 points at 0.1 s with 7 velocities
+                        (positions optional) are executed as a motion in the current scene
+                        (joint_states at every step, camera image before and after)
+  scene_outcome (pub)   latent_policy_msgs/SceneOutcome: reward, success, end state of each
+                        trajectory received (trajectory_stamp = its header.stamp), or why it was
+                        rejected
+Managed node (latent_policy_common.managed): configure builds the pybullet scene, cleanup frees
+it; services and topics work while active; ``autostart`` (default true) configures and activates
+at start-up; diagnostics on /diagnostics at 1 Hz.
 Batched reset_scenes returns its images in the response and publishes none.
 Malformed requests get STATUS_INVALID_REQUEST and the reason; the node keeps serving.
 """
@@ -22,14 +33,16 @@ import time
 
 import numpy as np
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
-from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import CameraInfo, Image, JointState
 from std_srvs.srv import Trigger
+from trajectory_msgs.msg import JointTrajectory
 
 from latent_policy_common import contracts
 from latent_policy_common import conversions as cv
-from latent_policy_common.node_runtime import declare, guarded, run_node
+from latent_policy_common.managed import ManagedNode, run_managed_node
+from latent_policy_common.node_runtime import declare, guarded
+from latent_policy_msgs.msg import SceneOutcome
 from latent_policy_msgs.srv import ExecuteTrajectories, ResetScene, ResetScenes
 from yumi_sim_bridge.simulator import CAMERA_EYE, CAMERA_TARGET, MODES, YumiSim
 
@@ -39,7 +52,9 @@ IMAGE_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
 JOINT_QOS = QoSProfile(depth=200, reliability=ReliabilityPolicy.RELIABLE)
 
 
-class YumiSimNode(Node):
+class YumiSimNode(ManagedNode):
+
+    task = 'simulated YuMi scene'
 
     def __init__(self):
         super().__init__('yumi_sim')
@@ -66,8 +81,9 @@ class YumiSimNode(Node):
                       'Camera position in the world frame [x, y, z] (m)', read_only=True)
         target = declare(self, 'camera_target', list(CAMERA_TARGET),
                          'Point the camera looks at [x, y, z] (m)', read_only=True)
-        self.sim = YumiSim(width=w, height=h, gravity=gravity, camera_eye=eye,
-                           camera_target=target)
+        self.sim_args = dict(width=w, height=h, gravity=gravity, camera_eye=eye,
+                             camera_target=target)
+        self.sim = None  # built by load() (lifecycle configure)
         self.lock = threading.Lock()  # one pybullet client: one caller at a time
         self.q = np.asarray(contracts.HOME_POSE, dtype=np.float64).copy()
         self.joint_pub = self.create_publisher(JointState, 'joint_states', JOINT_QOS)
@@ -84,10 +100,73 @@ class YumiSimNode(Node):
                             guarded(self, self.on_execute),
                             callback_group=group)
         self.create_timer(1.0 / rate if rate > 0 else 1e9, self.publish_joint_state)
+        self.init_controller(group)
+
+    # --- lifecycle ------------------------------------------------------------------------
+    def load(self) -> None:
         with self.lock:
+            self.sim = YumiSim(**self.sim_args)
             self.sim.reset(self.seed)
-        self.get_logger().info(f'yumi_sim ready: {w}x{h} images, {self.mode} execution, '
-                               f'scene seed {self.seed}')
+        self.q = np.asarray(contracts.HOME_POSE, dtype=np.float64).copy()
+        self.get_logger().info(f'yumi_sim ready: {self.sim.width}x{self.sim.height} images, '
+                               f'{self.mode} execution, scene seed {self.seed}')
+
+    def unload(self) -> None:
+        with self.lock:
+            if self.sim is not None:
+                self.sim.close()
+            self.sim = None
+
+    def diagnostic_values(self) -> dict:
+        z = self.sim.task_state if self.sim is not None else None
+        return {'execution_mode': self.mode, 'scene_seed': self.seed,
+                'task_state': '' if z is None else ' '.join(f'{v:.4f}' for v in z)}
+
+    # --- controller topic (issue 11: the deployed graph) ------------------------------------
+    def init_controller(self, group) -> None:
+        self.publish_camera_on_motion = bool(declare(
+            self, 'publish_camera_on_motion', True,
+            'Publish camera/image_raw before and after a controller trajectory'))
+        self.outcome_pub = self.create_publisher(SceneOutcome, 'scene_outcome', IMAGE_QOS)
+        self.create_subscription(JointTrajectory, 'right_arm_controller/joint_trajectory',
+                                 self.on_controller_trajectory, IMAGE_QOS, callback_group=group)
+
+    def on_controller_trajectory(self, msg: JointTrajectory) -> None:
+        """Execute a controller trajectory as a motion and publish the scene's outcome."""
+        start = time.monotonic()
+        out = SceneOutcome(trajectory_stamp=msg.header.stamp, mode=self.mode)
+        try:
+            traj = cv.controller_msg_to_trajectory(msg)
+            with self.lock:
+                z = self.sim.task_state
+                if z is None:
+                    raise ValueError('no scene: call reset_scene first')
+                before = self.sim.render() if self.publish_camera_on_motion else None
+                res = self.sim.execute(traj[None], None, mode=self.mode,
+                                       check_table=self.check_table)
+                path = self.sim.joint_path(traj)
+        except ValueError as e:
+            out.status, out.message = SceneOutcome.STATUS_REJECTED, str(e)
+            self.health.record_refused(f'joint_trajectory rejected: {e}')
+            self.get_logger().warning(f'joint_trajectory rejected: {e}')
+            out.header.stamp = self.get_clock().now().to_msg()
+            self.outcome_pub.publish(out)
+            return
+        if before is not None:
+            self.publish_image(before, before.shape[1], before.shape[0])
+        self.play_motion(path, traj)
+        if self.publish_camera_on_motion:
+            with self.lock:
+                after = self.sim.render_arm(path[-1])
+            self.publish_image(after, after.shape[1], after.shape[0])
+        out.status, out.message = SceneOutcome.STATUS_OK, 'executed'
+        out.end_state = cv.to_float64_list(res.end_states[0])
+        out.reward, out.success = float(res.rewards[0]), bool(res.success[0])
+        out.item_status = int(res.item_status[0])
+        out.task_state = cv.array_to_pose2d(z)
+        out.header.stamp = self.get_clock().now().to_msg()
+        self.outcome_pub.publish(out)
+        self.health.record_served(execute=time.monotonic() - start)
 
     # --- topics ---------------------------------------------------------------------------
     def publish_joint_state(self, q: np.ndarray | None = None, qdot=None) -> None:
@@ -198,11 +277,11 @@ class YumiSimNode(Node):
         self.q = np.asarray(path[-1], dtype=np.float64).copy()
 
     def close(self) -> None:
-        self.sim.close()
+        self.unload()
 
 
 def main(args=None) -> None:
-    run_node(YumiSimNode, args=args)
+    run_managed_node(YumiSimNode, args=args)
 
 
 if __name__ == '__main__':

@@ -292,6 +292,21 @@ class YumiSim:
         rgba = np.asarray(out[2], dtype=np.uint8).reshape(h, w, 4)
         return np.ascontiguousarray(rgba[:, :, :3])
 
+    def render_arm(self, positions: np.ndarray, width: int | None = None,
+                   height: int | None = None) -> np.ndarray:
+        """The camera image with the right arm at joint ``positions`` (7, chain order); the arm
+        is back at home afterwards, so execution and later images are unaffected."""
+        self._check_open()
+        q = np.asarray(positions, dtype=np.float64).reshape(-1)
+        if q.shape != (contracts.NUM_JOINTS,) or not np.all(np.isfinite(q)):
+            raise ValueError(f'positions must be {contracts.NUM_JOINTS} finite values')
+        for j, v in zip(self.arm_joints, q):
+            self._bc.resetJointState(self.robot, j, float(v), 0.0)
+        try:
+            return self.render(width, height)
+        finally:
+            self._set_arm_home()
+
     def camera_info(self, width: int | None = None, height: int | None = None) -> dict:
         """Everything sensor_msgs/CameraInfo needs, plus the camera's world pose.
 

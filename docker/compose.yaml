@@ -31,3 +31,17 @@ services:
     <<: *node
     command: ["ros2", "run", "latent_campaign", "bag_recorder", "--ros-args", "-r", "__ns:=/lp",
               "-p", "bag_path:=/opt/latent_policy/runs/docker/bags/graph"]
+  # The deployed policy (issue 11) as a managed node on the controller topic, with the bundle's
+  # generator in-process; a bundle comes from `export_policy` (README "Deploying a trained policy").
+  visuomotor_policy:
+    <<: *node
+    command: ["ros2", "run", "latent_deploy", "visuomotor_policy", "--ros-args", "-r", "__ns:=/lp",
+              "-p", "bundle:=/opt/latent_policy/runs/deploy/bundle", "-p", "generator:=bundle"]
+    profiles: ["deploy"]
+  # One-shot: the whole deployed graph with its trials (it starts its own node processes).
+  deploy:
+    <<: *node
+    command: ["ros2", "run", "latent_deploy", "deploy", "--policy",
+              "/opt/latent_policy/runs/quick/policies/VAE5/0", "--trials", "50", "--output",
+              "/opt/latent_policy/runs/docker/deploy"]
+    profiles: ["deploy"]

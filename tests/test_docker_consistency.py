@@ -46,7 +46,8 @@ def test_dockerfile_builds_the_workspace_on_ros_jazzy():
     assert 'colcon build' in text
     assert 'ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST' in text
     for pkg in ('latent_policy_msgs', 'latent_policy_common', 'yumi_sim_bridge',
-                'generative_models', 'em_trainer', 'evaluator', 'latent_campaign'):
+                'generative_models', 'em_trainer', 'evaluator', 'latent_campaign',
+                'latent_deploy'):
         assert (SRC / pkg / 'package.xml').is_file(), pkg
 
 
@@ -75,4 +76,5 @@ def test_compose_services_name_existing_executables():
         assert exe in console_scripts(pkg), f'{name}: {pkg} has no executable {exe}'
         assert svc.get('network_mode') == 'host', name
         seen.add(exe)
-    assert {'yumi_sim', 'trajectory_generator', 'evaluator', 'em_trainer'} <= seen
+    assert {'yumi_sim', 'trajectory_generator', 'evaluator', 'em_trainer',
+            'visuomotor_policy', 'deploy'} <= seen

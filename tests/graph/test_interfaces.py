@@ -39,6 +39,12 @@ REQUIRED_FIELDS = {
     ('action', 'EvaluateModel'): {'Goal': {'model_id', 'measures'},
                                   'Result': {'metrics'},
                                   'Feedback': {'progress'}},
+    ('msg', 'SceneOutcome'): {'trajectory_stamp', 'status', 'message', 'end_state', 'reward',
+                              'success', 'task_state'},
+    ('action', 'PickObject'): {'Goal': {'source', 'seed', 'sample', 'timeout'},
+                               'Result': {'status', 'message', 'alpha', 'trajectory', 'reward',
+                                          'success', 'latency_sent', 'latency_execute'},
+                               'Feedback': {'phase', 'elapsed'}},
 }
 
 

@@ -38,7 +38,11 @@ def test_deploy_trials_equal_in_process_evaluation(node_env, ros_domain_id, tiny
     out = tmp_path / 'deploy'
     proc = _deploy(node_env, ros_domain_id, out, run, models, '--trials', '6',
                    '--video-trials', '1')
-    text, _ = proc.communicate(timeout=600)  # ~40 s on an idle 2-core machine
+    try:
+        text, _ = proc.communicate(timeout=600)  # ~40 s on an idle 2-core machine
+    finally:
+        if proc.poll() is None:
+            proc.kill()
     assert proc.returncode == 0, text
     assert 'visuomotor_policy: inactive --activate--> active' in text
     assert 'yumi_sim: inactive --cleanup--> unconfigured' in text

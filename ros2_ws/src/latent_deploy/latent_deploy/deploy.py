@@ -57,7 +57,6 @@ class DeployedGraph:
 
     def __init__(self, graph):
         from lifecycle_msgs.srv import ChangeState, GetState
-        from rclpy.action import ActionClient
         from rclpy.qos import QoSProfile, ReliabilityPolicy
         from sensor_msgs.msg import JointState
 
@@ -66,7 +65,7 @@ class DeployedGraph:
         node = graph.node
         self.change = {n: node.create_client(ChangeState, f'{n}/change_state') for n in MANAGED}
         self.get = {n: node.create_client(GetState, f'{n}/get_state') for n in MANAGED}
-        self.pick_client = ActionClient(node, PickObject, 'pick')
+        self.pick_client = graph.action_client(PickObject, 'pick')  # rclpy#1123-safe
         self.lock = threading.Lock()
         self.motion: list[np.ndarray] = []
         node.create_subscription(JointState, 'joint_states', self._on_joint_state,

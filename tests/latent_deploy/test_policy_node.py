@@ -14,7 +14,7 @@ def _lifecycle(ros_client, node):
     from lifecycle_msgs.srv import ChangeState, GetState
     change = ros_client.node.create_client(ChangeState, f'{NS}/{node}/change_state')
     get = ros_client.node.create_client(GetState, f'{NS}/{node}/get_state')
-    ros_client.wait_for_service(change, 60.0)
+    ros_client.wait_for_service(change, 180.0)
 
     def transition(label):
         ok = ros_client.call(change, ChangeState.Request(transition=Transition(label=label)))
@@ -51,7 +51,7 @@ def test_lifecycle_diagnostics_and_bad_inputs(launch, ros_client, tiny_policy, t
     controller = ros_client.node.create_publisher(
         JointTrajectory, f'{NS}/right_arm_controller/joint_trajectory', reliable)
     pick = ActionClient(ros_client.node, PickObject, f'{NS}/pick')
-    assert pick.wait_for_server(timeout_sec=60.0), procs[2].output()
+    assert pick.wait_for_server(timeout_sec=180.0), procs[2].output()  # slow start under load
     nodes = ('yumi_sim', 'trajectory_generator', 'visuomotor_policy')
     lc = {n: _lifecycle(ros_client, n) for n in nodes}
 

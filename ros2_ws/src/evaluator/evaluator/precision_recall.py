@@ -6,15 +6,39 @@ least one t of the set (``<=`` as in the paper's f and torch-fidelity; ties matt
 fraction of generated samples in the real manifold; recall: fraction of real samples in the
 generated manifold.  Trajectories are compared flattened (joint-major, 553 values), raw.
 
-Exactness: distances are never square-rooted; squared distances are computed in float64 per
-(row, column) block as ||a||^2 + ||b||^2 - 2 a.b, clamped at 0, and pairs of bitwise-identical
-rows (after mapping -0.0 to 0.0) are set to exactly 0.  So a sample's distance to a copy of
-itself is 0 and identical sets give precision = recall = 1.  Memory is O(N d) plus one
-row_batch x col_batch float64 block (67 MB at the defaults), never the N x N matrix.
+Exactness.  The reference is the float64 squared distance D(a, b) = sum_j (a_j - b_j)^2 of each
+pair, computed by one function (``pair_sq_distances``: float64 differences, squared, numpy's
+pairwise sum over the 553 values), so it is symmetric, exactly 0 for identical rows and the same
+value wherever a pair occurs; every radius is the k-th smallest D of its row and every decision is
+``D <= radius^2`` on these values.  ``precision_recall_reference`` computes all of them.
+
+Speed without changing a decision.  The blocks are computed by one float32 GEMM each on
+centred, power-of-two-scaled copies, augmented so that the GEMM returns the squared distance
+directly: [a, |a|^2, 1] . [-2b, 1, |b|^2].  A proven bound E(a, b) = c (|a|^2 + |b|^2) + eta
+covers every rounding between that float32 value and the float64 reference (float32 conversion,
+the GEMM's accumulation in any order, the norms, the reference's own rounding; see
+``_error_coefficient``).  Only pairs whose float32 value lies within E of a radius are
+recomputed in float64 by ``pair_sq_distances``; the others are decided by the bound.  Radii: a
+subset pass gives each row an upper bound of its k-th float32 distance; the full pass keeps the
+pairs under it plus 2E; the exact radius is the k-th smallest reference value of those within 2E
+of the k-th float32 value.  The self blocks are symmetric: only j >= i blocks are computed and
+each serves both rows.  Memory is O(N d) float32 copies plus one row_batch x col_batch float32
+block and the candidate lists, never the N x N matrix.
+
+On a GPU (``precision_recall_device``, torch) the blocks run there with the same bound and the
+re-checks stay float64 on the CPU: results are identical to the CPU path.
 """
 from __future__ import annotations
 
+from collections.abc import Callable
+import math
+
 import numpy as np
+
+U32 = 2.0 ** -24  # unit roundoff of float32
+U64 = 2.0 ** -53  # unit roundoff of float64
+_ETA = 1e-37      # absolute bound (scaled units) for float32 underflow in products and norms
+_RECHECK_CHUNK = 4096  # pairs per float64 re-check batch (4096 x 553 x 8 B = 18 MB)
 
 
 def _flatten(a: np.ndarray, name: str) -> np.ndarray:
@@ -27,102 +51,274 @@ def _flatten(a: np.ndarray, name: str) -> np.ndarray:
     return arr
 
 
-def _group_ids(*sets: np.ndarray) -> list[np.ndarray]:
-    """Integer ids per row, equal exactly when rows are bitwise equal (with -0.0 as 0.0)."""
-    table: dict[bytes, int] = {}
-    out = []
-    for s in sets:
-        canon = np.ascontiguousarray(s) + s.dtype.type(0)  # -0.0 + 0.0 = +0.0
-        ids = np.empty(s.shape[0], dtype=np.int64)
-        for i in range(s.shape[0]):
-            ids[i] = table.setdefault(canon[i].tobytes(), len(table))
-        out.append(ids)
+def pair_sq_distances(x: np.ndarray, y: np.ndarray, i: np.ndarray,
+                      j: np.ndarray) -> np.ndarray:
+    """The reference D(x[i], y[j]) in float64 for index arrays i, j (the one definition).
+
+    Differences in float64 (exact for float32 inputs of similar magnitude), squared, summed per
+    row by numpy's pairwise summation of a contiguous row: the value of a pair never depends on
+    the batch it is computed in, and D(a, b) == D(b, a).
+    """
+    out = np.empty(len(i), dtype=np.float64)
+    for s in range(0, len(i), _RECHECK_CHUNK):
+        diff = x[i[s:s + _RECHECK_CHUNK]].astype(np.float64)
+        diff -= y[j[s:s + _RECHECK_CHUNK]]
+        np.square(diff, out=diff)
+        out[s:s + _RECHECK_CHUNK] = diff.sum(axis=1)
     return out
 
 
-class _Set:
-    """One sample set with float64 rows, squared norms and duplicate ids."""
+def _gamma(n: int, u: float) -> float:
+    return n * u / (1.0 - n * u)
 
-    def __init__(self, rows: np.ndarray, ids: np.ndarray) -> None:
-        self.x = np.ascontiguousarray(rows, dtype=np.float64)
-        self.sq = np.einsum('ij,ij->i', self.x, self.x)
-        self.ids = ids
+
+def _error_coefficient(d: int) -> float:
+    """c with |D32(a, b) - D(a, b)| <= c (na + nb) + eta, na, nb the float32 squared norms.
+
+    In scaled units (the power-of-two scale is exact), A = ||a32||, B = ||b32||:
+    - conversion a32 = fl32(fl64(a - mu) * 2^-e): per value relative error t = u32 + u64 + u32 u64,
+      so | ||a32 - b32|| - ||a - b|| | <= t (A + B) / (1 - t) and the squares differ by at most
+      4.0002 t (A^2 + B^2);
+    - the norms na = fl32(fl64(sum a32^2)) (squares of float32 values are exact in float64):
+      |na - A^2| <= 1.00001 u32 A^2;
+    - the GEMM of the augmented rows, K = d + 2 products accumulated in float32 in any order (with
+      or without FMA, blocked or split-K): at most gamma_K sum |terms| <= 2.0001 gamma_K (A^2+B^2);
+    - the reference itself: |D - S| <= gamma64_(d+2) S and S <= 2.0001 (A^2 + B^2).
+    The sum, times 1.01 for the float64 arithmetic of the thresholds and A^2 <= na (1 + 2 u32).
+    Underflow (values below 2^-126 after scaling to max 1) adds at most ~1e-41: eta.
+    """
+    t = U32 + U64 + U32 * U64
+    c = (4.0002 * t + 1.00001 * U32 + 2.0001 * _gamma(d + 2, U32)
+         + 2.0001 * _gamma(d + 2, U64))
+    return 1.01 * c * (1.0 + 4.0 * U32)
+
+
+def _up32(x: np.ndarray) -> np.ndarray:
+    """float32 values >= the float64 x (round to nearest, then one step up)."""
+    return np.nextafter(x.astype(np.float32), np.float32(np.inf))
+
+
+class _Prepared:
+    """One set: original rows, augmented float32 GEMM factors, float32 squared norms."""
+
+    def __init__(self, x: np.ndarray, mu: np.ndarray, scale: float) -> None:
+        self.x = x  # original values: the float64 re-checks read these
+        n, d = x.shape
+        a = np.empty((n, d), dtype=np.float32)
+        na = np.empty(n)
+        for r0 in range(0, n, 2048):  # float64 only per chunk
+            c = x[r0:r0 + 2048] - mu
+            c *= scale
+            a[r0:r0 + 2048] = c
+            c[:] = a[r0:r0 + 2048]
+            na[r0:r0 + 2048] = np.einsum('ij,ij->i', c, c)  # squares of float32 exact in float64
+        self.n2 = na.astype(np.float32).astype(np.float64)  # the norms the GEMM uses
+        self.left = np.empty((n, d + 2), dtype=np.float32)   # [a, |a|^2, 1]
+        self.left[:, :d] = a
+        self.left[:, d] = self.n2
+        self.left[:, d + 1] = 1.0
+        self.right = np.empty((n, d + 2), dtype=np.float32)  # [-2a, 1, |a|^2]
+        np.multiply(a, -2.0, out=self.right[:, :d])
+        self.right[:, d] = 1.0
+        self.right[:, d + 1] = self.n2
 
     def __len__(self) -> int:
         return self.x.shape[0]
 
 
-def _block_sq(q: _Set, qi: np.ndarray | slice, t: _Set, c0: int, c1: int,
-              fix_ties: bool) -> np.ndarray:
-    d2 = q.x[qi] @ t.x[c0:c1].T
-    d2 *= -2.0
-    d2 += q.sq[qi][:, None]
-    d2 += t.sq[None, c0:c1]
-    np.maximum(d2, 0.0, out=d2)
-    if fix_ties:
-        d2[q.ids[qi][:, None] == t.ids[None, c0:c1]] = 0.0
-    return d2
+class _NumpyBlocks:
+    """Block operations on the CPU (numpy, BLAS threads for the GEMM)."""
+
+    def __init__(self, *sets: _Prepared) -> None:
+        self.left = [s.left for s in sets]
+        self.right = [s.right for s in sets]
+
+    def block(self, a: int, r0: int, r1: int, b: int, c0: int, c1: int):
+        return self.left[a][r0:r1] @ self.right[b][c0:c1].T
+
+    @staticmethod
+    def kth_smallest(d, k: int) -> np.ndarray:
+        return np.partition(d, k - 1, axis=1)[:, k - 1].astype(np.float64)
+
+    @staticmethod
+    def set_inf(d, rows: np.ndarray, cols: np.ndarray) -> None:
+        d[rows, cols] = np.inf
+
+    @staticmethod
+    def under(d, thr: np.ndarray, per_row: bool, col0: int = 0):
+        """(row, col, value) of the entries of d[:, col0:] <= thr (per row or per column)."""
+        view = d[:, col0:] if col0 else d
+        t = thr[:, None] if per_row else thr[None, :]
+        flat = np.flatnonzero(view <= t)
+        w = view.shape[1]
+        vals = view.reshape(-1)[flat] if view.flags.c_contiguous else view[flat // w, flat % w]
+        return flat // w, flat % w + col0, vals.astype(np.float64)
 
 
-def _kth_radius_sq(s: _Set, k: int, row_batch: int, col_batch: int) -> np.ndarray:
-    """Squared distance of each sample to its k-th nearest neighbour in s, itself excluded."""
+class _TorchBlocks(_NumpyBlocks):
+    """The same operations with torch on a device (float32 GEMM, no TF32)."""
+
+    def __init__(self, device: str, *sets: _Prepared) -> None:
+        import torch
+        self.torch = torch
+        self.device = torch.device(device)
+        self.left = [torch.from_numpy(s.left).to(self.device) for s in sets]
+        self.right = [torch.from_numpy(s.right).to(self.device) for s in sets]
+
+    def block(self, a: int, r0: int, r1: int, b: int, c0: int, c1: int):
+        return self.torch.mm(self.left[a][r0:r1], self.right[b][c0:c1].T)
+
+    def kth_smallest(self, d, k: int) -> np.ndarray:
+        return d.kthvalue(k, dim=1).values.double().cpu().numpy()
+
+    def set_inf(self, d, rows: np.ndarray, cols: np.ndarray) -> None:
+        d[self.torch.from_numpy(rows).to(self.device),
+          self.torch.from_numpy(cols).to(self.device)] = float('inf')
+
+    def under(self, d, thr: np.ndarray, per_row: bool, col0: int = 0):
+        view = d[:, col0:]
+        t = self.torch.from_numpy(np.ascontiguousarray(thr)).to(self.device)
+        t = t[:, None] if per_row else t[None, :]
+        idx = self.torch.nonzero(view <= t)
+        vals = view[idx[:, 0], idx[:, 1]].double().cpu().numpy()
+        idx = idx.cpu().numpy()
+        return idx[:, 0], idx[:, 1] + col0, vals
+
+
+class _Problem:
+    """Both sets prepared on one common centre and scale, with the bound's coefficient."""
+
+    def __init__(self, sets: list[np.ndarray], device: str | None) -> None:
+        d = sets[0].shape[1]
+        mu = sum(s.sum(axis=0, dtype=np.float64) for s in sets) / sum(len(s) for s in sets)
+        big = max(float(np.max(np.maximum(np.abs(s.max(axis=0) - mu), np.abs(s.min(axis=0) - mu))))
+                  for s in sets)
+        # Scale so that max |value| is in [0.5, 1): nothing overflows in float32 and underflow
+        # stays below eta.  Outside [1e-100, 1e100] the reference itself under/overflows.
+        self.fallback = not (big == 0.0 or 1e-100 < big < 1e100)
+        e = math.frexp(big)[1] if big > 0.0 else 0
+        self.scale = 2.0 ** -e
+        self.s2 = self.scale * self.scale  # exact: D32 ~ D * s2
+        self.c = _error_coefficient(d)
+        self.sets = [_Prepared(s, mu, self.scale) for s in sets]
+        self.ops = (_NumpyBlocks(*self.sets) if device is None
+                    else _TorchBlocks(device, *self.sets))
+
+    def bound(self, a: int, ia: np.ndarray, b: int, ib: np.ndarray) -> np.ndarray:
+        """E in scaled units for the pairs (ia of set a, ib of set b)."""
+        return self.c * (self.sets[a].n2[ia] + self.sets[b].n2[ib]) + _ETA
+
+
+def _kth_radius_sq(p: _Problem, a: int, k: int, row_batch: int, col_batch: int) -> np.ndarray:
+    """Reference k-th smallest D of each row of set a (itself excluded by index), float64."""
+    s = p.sets[a]
     n = len(s)
-    fix = np.unique(s.ids).size < n  # some rows repeat: their distances must be exactly 0
-    out = np.empty(n)
+    ops = p.ops
+    nmax = float(s.n2.max())
+    # 1. Upper bound of each row's k-th float32 distance from a fixed column subset.
+    m = min(n, max(k + 1, col_batch // 8))
+    sub = np.unique(np.linspace(0, n - 1, m).round().astype(np.int64))
+    pos = np.full(n, -1)
+    pos[sub] = np.arange(len(sub))
+    u = np.empty(n)
     for r0 in range(0, n, row_batch):
         r1 = min(n, r0 + row_batch)
-        best = np.full((r1 - r0, k), np.inf)
-        for c0 in range(0, n, col_batch):
+        d = _sub_block(ops, a, r0, r1, sub)
+        rows = np.arange(r0, r1)
+        hit = pos[rows] >= 0
+        ops.set_inf(d, rows[hit] - r0, pos[rows[hit]])
+        u[r0:r1] = ops.kth_smallest(d, k)
+    thr = _up32(u + 2.0 * (p.c * (s.n2 + nmax) + _ETA))
+    # 2. Every pair under its row's threshold, each j >= i block serving rows i and j.
+    parts = []
+    for r0 in range(0, n, row_batch):
+        r1 = min(n, r0 + row_batch)
+        for c0 in range(r0, n, col_batch):
             c1 = min(n, c0 + col_batch)
-            d2 = _block_sq(s, slice(r0, r1), s, c0, c1, fix)
+            d = ops.block(a, r0, r1, a, c0, c1)
             lo, hi = max(r0, c0), min(r1, c1)
-            if lo < hi:  # exclude the sample itself (by index, not by value)
+            if lo < hi:
                 idx = np.arange(lo, hi)
-                d2[idx - r0, idx - c0] = np.inf
-            if d2.shape[1] > k:  # k smallest of the block, in place (no block-sized copy)
-                d2.partition(k - 1, axis=1)
-            cand = np.concatenate([best, d2[:, :k]], axis=1)
-            best = np.partition(cand, k - 1, axis=1)[:, :k]
-        out[r0:r1] = best.max(axis=1)
-    return out
+                ops.set_inf(d, idx - r0, idx - c0)
+            i, j, v = ops.under(d, thr[r0:r1], per_row=True)
+            parts.append((i + r0, j + c0, v))
+            j0 = max(r1, c0) - c0  # columns outside the row block: also rows of their own
+            if j0 < c1 - c0:
+                i, j, v = ops.under(d, thr[c0 + j0:c1], per_row=False, col0=j0)
+                parts.append((j + c0, i + r0, v))
+            del d
+    rows = np.concatenate([q[0] for q in parts])
+    cols = np.concatenate([q[1] for q in parts])
+    vals = np.concatenate([q[2] for q in parts])
+    del parts
+    # 3. Reference values of the pairs within 2E of each row's k-th float32 value.
+    order = np.lexsort((vals, rows))
+    rows, cols, vals = rows[order], cols[order], vals[order]
+    starts = np.searchsorted(rows, np.arange(n))
+    counts = np.diff(np.append(starts, len(rows)))
+    if np.any(counts < k):  # cannot happen: the subset's k nearest are always kept
+        raise AssertionError('precision_recall: fewer than k candidates in a row')
+    first_k = starts[:, None] + np.arange(k)[None, :]
+    v_k = vals[starts + k - 1]
+    e_k = p.bound(a, np.repeat(np.arange(n), k), a, cols[first_k].ravel()).reshape(n, k)
+    e_k = e_k.max(axis=1)
+    keep = vals <= (v_k + e_k)[rows] + p.bound(a, rows, a, cols)
+    rows, cols = rows[keep], cols[keep]
+    exact = pair_sq_distances(s.x, s.x, rows, cols)
+    order = np.lexsort((exact, rows))
+    starts = np.searchsorted(rows[order], np.arange(n))
+    return exact[order][starts + k - 1]
 
 
-def _cross_membership(g: _Set, r: _Set, rad_g: np.ndarray, rad_r: np.ndarray, row_batch: int,
+def _sub_block(ops, a: int, r0: int, r1: int, sub: np.ndarray):
+    """Rows r0:r1 of set a against the subset columns (one GEMM on the gathered columns)."""
+    if isinstance(ops, _TorchBlocks):
+        cols = ops.right[a][ops.torch.from_numpy(sub).to(ops.device)]
+        return ops.torch.mm(ops.left[a][r0:r1], cols.T)
+    return ops.left[a][r0:r1] @ ops.right[a][sub].T
+
+
+def _cross_membership(p: _Problem, rad_g: np.ndarray, rad_r: np.ndarray, row_batch: int,
                       col_batch: int) -> tuple[np.ndarray, np.ndarray]:
-    """One pass over the generated x real blocks, for both directions.
+    """One pass over the generated (set 1) x real (set 0) blocks, for both directions.
 
-    Returns (g_in_real: some real t with ||g - t||^2 <= rad_r(t), per generated sample;
-             r_in_gen: some generated t with ||r - t||^2 <= rad_g(t), per real sample).
+    Returns (g_in_real: some real t with D(g, t) <= rad_r(t), per generated sample;
+             r_in_gen: some generated t with D(r, t) <= rad_g(t), per real sample).
     """
-    fix = bool(np.intersect1d(g.ids, r.ids).size)
+    g, r = p.sets[1], p.sets[0]
+    ops = p.ops
+    rs_r, rs_g = rad_r * p.s2, rad_g * p.s2  # radii in scaled units (exact)
+    thr_r = _up32(rs_r + p.c * (r.n2 + g.n2.max()) + _ETA)  # per real column
+    thr_g = _up32(rs_g + p.c * (g.n2 + r.n2.max()) + _ETA)  # per generated row
     g_in = np.zeros(len(g), dtype=bool)
     r_in = np.zeros(len(r), dtype=bool)
+    open_g, open_r = [], []  # undecided pairs (within E of the radius)
     for r0 in range(0, len(g), row_batch):
         r1 = min(len(g), r0 + row_batch)
         for c0 in range(0, len(r), col_batch):
             c1 = min(len(r), c0 + col_batch)
-            d2 = _block_sq(g, slice(r0, r1), r, c0, c1, fix)
-            g_in[r0:r1] |= np.any(d2 <= rad_r[None, c0:c1], axis=1)
-            r_in[c0:c1] |= np.any(d2 <= rad_g[r0:r1, None], axis=0)
+            d = ops.block(1, r0, r1, 0, c0, c1)
+            for per_row, inside, rad, (qa, ta) in ((False, g_in, rs_r, (1, 0)),
+                                                   (True, r_in, rs_g, (0, 1))):
+                i, j, v = ops.under(d, thr_g[r0:r1] if per_row else thr_r[c0:c1], per_row)
+                gi, rj = i + r0, j + c0
+                q, t = (gi, rj) if qa == 1 else (rj, gi)  # query, its manifold's sample
+                e = p.bound(qa, q, ta, t)
+                inside[q[v + e <= rad[t]]] = True
+                unsure = np.abs(v - rad[t]) <= e
+                (open_g if qa == 1 else open_r).append((q[unsure], t[unsure]))
+            del d
+    for inside, opened, qs, ts, rad in ((g_in, open_g, g, r, rad_r), (r_in, open_r, r, g, rad_g)):
+        q = np.concatenate([o[0] for o in opened])
+        t = np.concatenate([o[1] for o in opened])
+        todo = ~inside[q]
+        q, t = q[todo], t[todo]
+        inside[q[pair_sq_distances(qs.x, ts.x, q, t) <= rad[t]]] = True
     return g_in, r_in
 
 
-def manifold_radii(samples: np.ndarray, k: int = 3, row_batch: int = 1024,
-                   col_batch: int = 8192) -> np.ndarray:
-    """Distances to the k-th nearest neighbour within the set (itself excluded), float64."""
-    x = _flatten(samples, 'samples')
-    if x.shape[0] <= k:
-        raise ValueError(f'need more than k={k} samples, got {x.shape[0]}')
-    (ids,) = _group_ids(x)
-    return np.sqrt(_kth_radius_sq(_Set(x, ids), k, row_batch, col_batch))
-
-
-def precision_recall(real: np.ndarray, generated: np.ndarray, k: int = 3,
-                     row_batch: int = 1024, col_batch: int = 8192) -> tuple[float, float]:
-    """(precision, recall) of ``generated`` against ``real`` (Kynkaanniemi et al. 2019).
-
-    real (N_r, ...), generated (N_g, ...): flattened per sample; both need more than k samples.
-    """
+def _validate(real: np.ndarray, generated: np.ndarray, k: int, row_batch: int,
+              col_batch: int) -> tuple[np.ndarray, np.ndarray]:
     if k < 1:
         raise ValueError(f'k must be >= 1, got {k}')
     if row_batch < 1 or col_batch < 1:
@@ -135,20 +331,107 @@ def precision_recall(real: np.ndarray, generated: np.ndarray, k: int = 3,
     for name, x in (('real', xr), ('generated', xg)):
         if x.shape[0] <= k:
             raise ValueError(f'{name} needs more than k={k} samples, got {x.shape[0]}')
-    if xr.dtype != xg.dtype:
-        dt = np.result_type(xr.dtype, xg.dtype)
-        xr, xg = xr.astype(dt), xg.astype(dt)
-    ids_r, ids_g = _group_ids(xr, xg)
-    sr, sg = _Set(xr, ids_r), _Set(xg, ids_g)
-    rad_r = _kth_radius_sq(sr, k, row_batch, col_batch)
-    rad_g = _kth_radius_sq(sg, k, row_batch, col_batch)
-    g_in, r_in = _cross_membership(sg, sr, rad_g, rad_r, row_batch, col_batch)
+    return xr, xg
+
+
+def _precision_recall(real: np.ndarray, generated: np.ndarray, k: int, row_batch: int,
+                      col_batch: int, device: str | None) -> tuple[float, float]:
+    xr, xg = _validate(real, generated, k, row_batch, col_batch)
+    p = _Problem([xr, xg], device)
+    if p.fallback:
+        return precision_recall_reference(xr, xg, k)
+    rad_r = _kth_radius_sq(p, 0, k, row_batch, col_batch)
+    rad_g = _kth_radius_sq(p, 1, k, row_batch, col_batch)
+    g_in, r_in = _cross_membership(p, rad_g, rad_r, row_batch, col_batch)
+    return float(np.mean(g_in)), float(np.mean(r_in))
+
+
+def manifold_radii(samples: np.ndarray, k: int = 3, row_batch: int = 1024,
+                   col_batch: int = 8192) -> np.ndarray:
+    """Distances to the k-th nearest neighbour within the set (itself excluded), float64."""
+    x = _flatten(samples, 'samples')
+    if x.shape[0] <= k:
+        raise ValueError(f'need more than k={k} samples, got {x.shape[0]}')
+    p = _Problem([x], None)
+    if p.fallback:
+        return np.sqrt(_reference_radii_sq(x, k))
+    return np.sqrt(_kth_radius_sq(p, 0, k, row_batch, col_batch))
+
+
+def precision_recall(real: np.ndarray, generated: np.ndarray, k: int = 3,
+                     row_batch: int = 1024, col_batch: int = 8192) -> tuple[float, float]:
+    """(precision, recall) of ``generated`` against ``real`` (Kynkaanniemi et al. 2019).
+
+    real (N_r, ...), generated (N_g, ...): flattened per sample; both need more than k samples.
+    Equal to ``precision_recall_reference`` (float32 GEMM blocks, float64 re-check near radii).
+    """
+    return _precision_recall(real, generated, k, row_batch, col_batch, None)
+
+
+def precision_recall_device(real: np.ndarray, generated: np.ndarray, k: int = 3,
+                            device: str = 'cuda', row_batch: int = 4096,
+                            col_batch: int = 16384) -> tuple[float, float]:
+    """``precision_recall`` with the float32 blocks on a torch device (e.g. 'cuda').
+
+    Same decisions as the CPU path: the GEMM runs at full float32 precision (TF32 and reduced
+    precision reductions off for the call) and the bound covers any accumulation order.
+    """
+    import torch
+    matmul = torch.backends.cuda.matmul
+    saved = (torch.get_float32_matmul_precision(), matmul.allow_tf32,
+             torch.backends.cudnn.allow_tf32)
+    torch.set_float32_matmul_precision('highest')
+    matmul.allow_tf32 = False
+    torch.backends.cudnn.allow_tf32 = False
+    try:
+        with torch.inference_mode():
+            return _precision_recall(real, generated, k, row_batch, col_batch, device)
+    finally:
+        torch.set_float32_matmul_precision(saved[0])
+        matmul.allow_tf32, torch.backends.cudnn.allow_tf32 = saved[1], saved[2]
+
+
+def _reference_rows(x: np.ndarray, y: np.ndarray, fn: Callable[[int, np.ndarray], None]) -> None:
+    """fn(i, D(x[i], y[:])) for every row i of x, by ``pair_sq_distances``."""
+    cols = np.arange(len(y))
+    for i in range(len(x)):
+        fn(i, pair_sq_distances(x, y, np.full(len(y), i), cols))
+
+
+def _reference_radii_sq(x: np.ndarray, k: int) -> np.ndarray:
+    out = np.empty(len(x))
+
+    def row(i: int, d: np.ndarray) -> None:
+        d[i] = np.inf
+        out[i] = np.partition(d, k - 1)[k - 1]
+    _reference_rows(x, x, row)
+    return out
+
+
+def precision_recall_reference(real: np.ndarray, generated: np.ndarray,
+                               k: int = 3) -> tuple[float, float]:
+    """The exact reference: every pair's D by ``pair_sq_distances``, O(N^2 d) time, O(N) memory.
+
+    For tests, benchmarks and data outside the float32 range; decisions as defined above.
+    """
+    xr, xg = _validate(real, generated, k, 1, 1)
+    rr, rg = _reference_radii_sq(xr, k), _reference_radii_sq(xg, k)
+    g_in = np.zeros(len(xg), dtype=bool)
+    r_in = np.zeros(len(xr), dtype=bool)
+
+    def row(i: int, d: np.ndarray) -> None:  # d: D(g_i, every real sample)
+        g_in[i] = bool(np.any(d <= rr))
+        r_in[:] |= d <= rg[i]
+    _reference_rows(xg, xr, row)
     return float(np.mean(g_in)), float(np.mean(r_in))
 
 
 def precision_recall_naive(real: np.ndarray, generated: np.ndarray,
                            k: int = 3) -> tuple[float, float]:
-    """Reference: full float64 distance matrices (memory O(N^2)); for tests and benchmarks."""
+    """Naive full float64 distance matrices (||a||^2 + ||b||^2 - 2 a.b, memory O(N^2)).
+
+    For benchmarks; it can differ from the reference within float64 rounding of near-ties.
+    """
     xr = _flatten(real, 'real').astype(np.float64)
     xg = _flatten(generated, 'generated').astype(np.float64)
 

@@ -229,3 +229,26 @@ def test_table_check_is_exact_at_the_float32_tolerance(kin):
             expected = (heights < z).any(axis=1)
             assert expected.any() and (~expected).any()
             np.testing.assert_array_equal(res.item_status & 2 > 0, expected)
+
+
+def test_dips_below_the_table_between_checkpoints_are_found(kin):
+    # Adversarial paths for the certificate of _below_table: zig-zag velocities (sign flips every
+    # step) make the TCP height oscillate, so the lowest point lies strictly between the
+    # checkpoints q_L (L in _SEGMENTS); table heights put between that lowest point and the
+    # lowest checkpoint, and on the lowest point itself (strict <: not below).
+    rng = np.random.default_rng(21)
+    zig = np.where(np.arange(contracts.NUM_STEPS) % 2, 1.0, -1.0).astype(np.float32)
+    traj = _random_velocities(600, 0.05, 22) + rng.uniform(0.2, 1.5, (600, 7, 1)).astype(
+        np.float32) * zig
+    heights = kin.tcp_height(kinematics.joint_paths(traj))  # (600, 80): q_0..q_79
+    ck = heights[:, kinematics._SEGMENTS].min(axis=1)
+    low = heights.min(axis=1)
+    between = low < ck
+    assert between.sum() > 100
+    for z in (np.quantile(low[between], 0.5), float(np.median(low[between]) + 1e-9),
+              float(np.median((low + ck)[between] / 2)), float(np.sort(low[between])[40])):
+        res = kinematics.execute_kinematic(kin, traj, table_z=float(z), threads=2)
+        expected = (heights < z).any(axis=1)
+        only_between = expected & (ck >= z)  # below the table only between checkpoints
+        assert only_between.any() and (~expected).any()
+        np.testing.assert_array_equal(res.item_status & 2 > 0, expected)

@@ -6,7 +6,7 @@ ENV := source scripts/env.sh
 PROFILE ?= quick
 RUN ?= runs/$(PROFILE)
 
-.PHONY: setup quick campaign test lint shell bench clean
+.PHONY: setup quick campaign test lint shell bench bench-all clean
 
 setup:
 	@bash scripts/setup.sh
@@ -27,8 +27,16 @@ lint: setup
 shell: setup
 	@bash --rcfile <(echo 'source ~/.bashrc 2>/dev/null; source scripts/env.sh; PS1="(latent-policy) $$PS1"')
 
+# The issue-13 targets (short defaults) and their summary table: figure, goal, ratio, pass/fail.
 bench: setup
-	@$(ENV) && for b in bench/bench_*.py; do echo "== $$b"; python $$b || exit 1; done
+	@$(ENV) && export BENCH_SUMMARY=$$(mktemp) && nice -n 19 python bench/bench_performance.py \
+		&& python bench/summary.py $$BENCH_SUMMARY; rm -f $$BENCH_SUMMARY
+
+# Every bench/bench_*.py with its own (longer) defaults, then the same table.
+bench-all: setup
+	@$(ENV) && export BENCH_SUMMARY=$$(mktemp) && for b in bench/bench_*.py; do echo "== $$b"; \
+		nice -n 19 python $$b || exit 1; done && python bench/summary.py $$BENCH_SUMMARY; \
+		rm -f $$BENCH_SUMMARY
 
 clean:
 	rm -rf ros2_ws/build ros2_ws/install ros2_ws/log

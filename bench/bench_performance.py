@@ -1,0 +1,319 @@
+#!/usr/bin/env python3
+"""Issue 13 targets, measured side by side in one run; each prints figure, goal and ratio.
+
+1. pr:  precision/recall N x N x 553 float32 (k = 3): the project's float32-GEMM exact path
+        against prdc 0.2 (installed for the benchmark only, into a cache folder, never into
+        requirements) and the naive full-matrix float64 version, with the float32 GEMM floor of
+        the same size measured in the same run; the results must be identical to the naive
+        ones (prdc uses a strict `<`: its figures are printed, not compared).
+2. em:  one EM iteration of the quick profile's policy stage (batch 48, real simulator,
+        kinematic execution, a VAE generator) split into reset and render, generation,
+        execution, E-step, M-step, value update and the rest.
+3. gen: seconds per training epoch on 15750 demonstrations per family for torch threads and
+        batch sizes (measurement only: training defaults are not changed), and the projected
+        sequential wall time of the paper and quick profiles at the profiles' batch size.
+4. kin: kinematic execution of 10^5 trajectories on 2 threads with and without the
+        below-table check, flags compared with the exhaustive per-step check on a subset.
+
+Defaults are short (`make bench`); the issue's sizes: --pr-size 15000 --gen-epochs 3.
+
+    source scripts/env.sh && python bench/bench_performance.py [--only pr kin] [--pr-size N]
+"""
+from __future__ import annotations
+
+import argparse
+import os
+from pathlib import Path
+import subprocess
+import sys
+import tempfile
+import time
+import tracemalloc
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from summary import record  # noqa: E402
+
+PRDC_DIR = Path(os.environ.get('PRDC_DIR', Path.home() / '.cache' / 'latent-policy-bench' /
+                               'prdc-0.2'))
+PAPER_DEMOS = 15750
+
+
+def _best(fn, repeats: int):
+    """(best wall s, all walls, last output)."""
+    walls, out = [], None
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        out = fn()
+        walls.append(time.perf_counter() - t0)
+    return min(walls), walls, out
+
+
+def _traced(fn):
+    """(output, wall s, peak MiB of numpy/python allocations above the inputs)."""
+    tracemalloc.start()
+    tracemalloc.reset_peak()
+    t0 = time.perf_counter()
+    out = fn()
+    wall = time.perf_counter() - t0
+    _, peak = tracemalloc.get_traced_memory()
+    tracemalloc.stop()
+    return out, wall, peak / 2 ** 20
+
+
+def _spread(walls) -> str:
+    lo, hi = min(walls), max(walls)
+    return f'best {lo:.2f} s, spread {lo:.2f}-{hi:.2f} s ({len(walls)} runs)'
+
+
+# --- 1. precision/recall --------------------------------------------------------------------
+
+def _trajectory_sets(n: int, seed: int):
+    """Two sets of 553-d trajectories on a curved 6-d manifold (as bench_evaluator.py)."""
+    rng = np.random.default_rng(seed)
+    w1 = rng.standard_normal((6, 64))
+    w2 = rng.standard_normal((64, 553)) * 0.1
+    real = np.tanh(rng.standard_normal((n, 6)) @ w1) @ w2
+    gen = np.tanh((rng.standard_normal((n, 6)) * 0.9 + 0.1) @ w1) @ w2
+    return real.astype(np.float32), gen.astype(np.float32)
+
+
+def _prdc():
+    """prdc 0.2's compute_prdc, pip-installed (no deps: it needs numpy and scikit-learn) into
+    PRDC_DIR on first use; None when it cannot be installed."""
+    if not (PRDC_DIR / 'prdc').is_dir():
+        cmd = [sys.executable, '-m', 'pip', 'install', '--quiet', '--no-deps', '--target',
+               str(PRDC_DIR), 'prdc==0.2']
+        if subprocess.run(cmd, capture_output=True).returncode != 0:
+            return None
+    sys.path.insert(0, str(PRDC_DIR))
+    try:
+        from prdc import compute_prdc
+    except ImportError:
+        return None
+    return compute_prdc
+
+
+def bench_pr(n: int, repeats: int, naive: bool, threads: int) -> None:
+    from evaluator import precision_recall as PR
+    real, gen = _trajectory_sets(n, 0)
+    print(f'\n== precision/recall N={n} x {n} x 553 float32, k=3, {threads} BLAS threads')
+    left = np.ascontiguousarray(real)
+    right = np.ascontiguousarray(gen)
+    gemm, gemm_walls, _ = _best(lambda: left @ right.T, repeats)
+    floor = 2.0 * gemm  # the cross block plus the two symmetric self blocks (half each)
+    print(f'one float32 GEMM {n}x{n}x553: {_spread(gemm_walls)}; floor of the three blocks '
+          f'with symmetric self blocks: {floor:.2f} s')
+    (pr, wall0, peak) = _traced(lambda: PR.precision_recall(real, gen, k=3))
+    best, walls, _ = _best(lambda: PR.precision_recall(real, gen, k=3), max(1, repeats - 1))
+    walls = [wall0] + walls
+    best = min(walls)
+    print(f'project (float32 GEMM + float64 re-check): precision={pr[0]:.4f} '
+          f'recall={pr[1]:.4f}  {_spread(walls)}, peak traced {peak:.0f} MiB above the inputs; '
+          f'{best / floor:.2f}x the GEMM floor')
+    goal_s = 4.0 * (n / 15000) ** 2
+    record(f'precision/recall wall N={n}', f'{best:.2f} s',
+           f'<= {goal_s:.2f} s (4 s at 15000, scaled N^2)', goal_s / best, best <= goal_s)
+    record(f'precision/recall memory N={n}', f'{peak:.0f} MiB', '<= 1024 MiB', 1024 / peak,
+           peak <= 1024)
+    compute_prdc = _prdc()
+    if compute_prdc is None:
+        print('prdc 0.2: could not be installed (pip install --target failed): not compared')
+        record(f'precision/recall vs prdc N={n}', 'prdc not installable', '>= 3.5x', None,
+               None)
+    else:
+        (res, pwall, ppeak) = _traced(lambda: compute_prdc(real, gen, nearest_k=3))
+        print(f'prdc 0.2: precision={res["precision"]:.4f} recall={res["recall"]:.4f} '
+              f'(strict <)  wall {pwall:.2f} s, peak traced {ppeak:.0f} MiB; project is '
+              f'{pwall / best:.2f}x faster')
+        record(f'precision/recall vs prdc 0.2 N={n}', f'{pwall:.2f} s / {best:.2f} s',
+               '>= 3.5x', pwall / best, pwall / best >= 3.5)
+    if naive:
+        (prn, nwall, npeak) = _traced(lambda: PR.precision_recall_naive(real, gen, k=3))
+        same = 'identical' if prn == pr else f'DIFFERENT {prn}'
+        print(f'naive full-matrix float64: precision={prn[0]:.4f} recall={prn[1]:.4f}  wall '
+              f'{nwall:.2f} s, peak traced {npeak:.0f} MiB ({same}); project is '
+              f'{nwall / best:.2f}x faster')
+        record(f'precision/recall vs naive float64 N={n}', f'{nwall:.2f} s / {best:.2f} s',
+               'identical results', nwall / best, prn == pr)
+
+
+# --- 2. one EM iteration --------------------------------------------------------------------
+
+class _Clock:
+    def __init__(self) -> None:
+        self.spent: dict[str, float] = {}
+
+    def wrap(self, name: str, fn):
+        def timed(*a, **kw):
+            t0 = time.perf_counter()
+            try:
+                return fn(*a, **kw)
+            finally:
+                self.spent[name] = self.spent.get(name, 0.0) + time.perf_counter() - t0
+        return timed
+
+
+def bench_em(iterations: int, batch: int) -> None:
+    import torch
+
+    from em_trainer import em
+    from em_trainer.local_env import LocalEnvironment
+    from generative_models.model import TrajectoryModel, build_module
+    from yumi_sim_bridge.simulator import YumiSim
+    torch.set_num_threads(1)
+    torch.manual_seed(0)
+    model = TrajectoryModel(build_module('vae', 3), {'model_id': 'bench_vae', 'family': 'vae',
+                                                      'latent_dim': 3, 'scaler': None}, 'cpu')
+    sim = YumiSim()
+    env = LocalEnvironment(sim, model)
+    clock = _Clock()
+    env.reset = clock.wrap('reset + render', env.reset)
+    env.generate = clock.wrap('generation', env.generate)
+    env.execute = clock.wrap('execution', env.execute)
+    saved = em.e_step, em.m_step, em.value_update
+    em.e_step = clock.wrap('E-step', em.e_step)
+    em.m_step = clock.wrap('M-step', em.m_step)
+    em.value_update = clock.wrap('value', em.value_update)
+    try:
+        cfg = em.EMConfig(seed=0, iterations=iterations, batch_size=batch, latent_dim=3,
+                          prior='normal')
+        trainer = em.EMTrainer(env, cfg)
+        trainer.run_iteration()  # warm-up (first-call costs), not counted
+        clock.spent.clear()
+        t0 = time.perf_counter()
+        for _ in range(iterations):
+            trainer.run_iteration()
+        wall = time.perf_counter() - t0
+    finally:
+        em.e_step, em.m_step, em.value_update = saved
+        sim.close()
+    print(f'\n== one EM iteration, batch {batch}, image {cfg.image_size}, M-step epochs '
+          f'{cfg.m_epochs} over buffer {cfg.m_buffer_size}, torch 1 thread (mean of '
+          f'{iterations} after a warm-up one)')
+    per = {k: v / iterations for k, v in clock.spent.items()}
+    per['rest'] = wall / iterations - sum(per.values())
+    for name, s in per.items():
+        print(f'{name:15s} {s * 1e3:8.1f} ms  {s / (wall / iterations):6.1%}')
+    eps = batch * iterations / wall
+    print(f'total {wall / iterations * 1e3:.1f} ms per iteration: {eps:.1f} episodes/s')
+    record(f'EM iteration batch {batch}', f'{eps:.1f} episodes/s',
+           '2x quick policy stage at the same curve', None, False)
+
+
+# --- 3. generative training seconds per epoch -----------------------------------------------
+
+def bench_gen(epochs: int, threads_list, batches) -> None:
+    import dataclasses
+
+    import torch
+
+    from generative_models import grid, training
+    from generative_models.synthetic import make_synthetic_dataset
+    from latent_campaign import profiles
+    ds = make_synthetic_dataset(PAPER_DEMOS, seed=1)
+    print(f'\n== seconds per training epoch, {len(ds)} synthetic demonstrations, CPU '
+          f'(median of {epochs} epochs after a warm-up one; measurement only)')
+    per: dict[tuple[str, int, int], float] = {}
+    with tempfile.TemporaryDirectory(prefix='bench_perf_gen_') as tmp:
+        for family, model_id in (('vae', 'VAE5'), ('infogan', 'GAN5')):
+            for threads in threads_list:
+                for batch in batches:
+                    torch.set_num_threads(threads)
+                    cfg = dataclasses.replace(grid.profile_config('paper', family),
+                                              epochs=epochs + 1, checkpoint_every=10 ** 6,
+                                              batch_size=batch)
+                    rows: list[dict] = []
+                    training.train(grid.get_spec(model_id), ds,
+                                   Path(tmp) / f'{family}_{threads}_{batch}', cfg, seed=0,
+                                   device='cpu', callback=lambda e, r: rows.append(r))
+                    s = float(np.median([r['seconds'] for r in rows[1:]]))
+                    per[family, threads, batch] = s
+                    print(f'{family:8s} threads={threads} batch={batch:5d}: {s:.3f} s/epoch')
+    torch.set_num_threads(1)
+    for prof in (profiles.PAPER, profiles.QUICK):
+        total = 0.0
+        for spec in grid.PAPER_GRID:
+            if spec.model_id not in prof.models:
+                continue
+            ep = prof.vae_epochs if spec.family == 'vae' else prof.gan_epochs
+            scale = prof.dataset_size / PAPER_DEMOS
+            best = min(v for (f, _, b), v in per.items()
+                       if f == spec.family and b == prof.batch_size)
+            total += ep * best * scale
+        print(f'projected {prof.name} profile training (sequential, best threads at batch '
+              f'{prof.batch_size}): {total / 3600:.2f} h')
+        record(f'generative training, {prof.name} profile', f'{total / 3600:.2f} h CPU',
+               'measure only', None, None)
+    for family in ('vae', 'infogan'):
+        (f, t, b), s = min(((k, v) for k, v in per.items() if k[0] == family),
+                           key=lambda kv: kv[1])
+        record(f'{family} s/epoch on {PAPER_DEMOS}', f'{s:.3f} s (threads {t}, batch {b})',
+               'measure only', None, None)
+
+
+# --- 4. kinematic execution ---------------------------------------------------------------
+
+def bench_kin(n: int, repeats: int, exhaustive_n: int) -> None:
+    from latent_policy_common import contracts
+    from yumi_sim_bridge import demonstrations, kinematics
+    from yumi_sim_bridge.simulator import YumiSim
+    ds = demonstrations.build_dataset(1000, seed=0)
+    rng = np.random.default_rng(0)
+    traj = ds.trajectories[rng.integers(0, len(ds), n)]
+    traj = traj + rng.normal(0.0, 0.02, traj.shape).astype(np.float32)
+    sim = YumiSim()
+    kin = sim.kinematics
+    print(f'\n== kinematic execution, N={n} demonstrations + N(0, 0.02) noise, 2 threads')
+    rates = {}
+    for check in (False, True):
+        best, walls, res = _best(lambda: kinematics.execute_kinematic(
+            kin, traj, check_table=check, threads=2), repeats)
+        rates[check] = n / best
+        print(f'table_check={check!s:5}: {n / best:>11,.0f} traj/s ({_spread(walls)})')
+    m = min(n, exhaustive_n)
+    heights = kin.tcp_height(kinematics.joint_paths(traj[:m]))
+    same = np.array_equal(res.item_status[:m] & 2 > 0,
+                          (heights < contracts.TABLE_TOP_Z).any(axis=1))
+    print(f'below-table flags equal to the exhaustive per-step check on {m}: {same}')
+    sim.close()
+    record(f'kinematic + table check N={n}', f'{rates[True]:,.0f} traj/s', '>= 500k/s',
+           rates[True] / 5e5, rates[True] >= 5e5 and same)
+    record(f'kinematic, no check N={n}', f'{rates[False]:,.0f} traj/s', 'vs 1M/s',
+           rates[False] / 1e6, rates[False] >= 1e6)
+
+
+def main() -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument('--only', nargs='*', default=('pr', 'kin', 'em', 'gen'),
+                   choices=('pr', 'kin', 'em', 'gen'))
+    p.add_argument('--threads', type=int, default=2, help='BLAS threads (precision/recall)')
+    p.add_argument('--pr-size', type=int, default=4000)
+    p.add_argument('--no-naive', action='store_true', help='skip the naive (3 x 8 N^2 bytes)')
+    p.add_argument('--repeats', type=int, default=3)
+    p.add_argument('--kin-n', type=int, default=100_000)
+    p.add_argument('--em-iterations', type=int, default=2)
+    p.add_argument('--em-batch', type=int, default=48)
+    p.add_argument('--gen-epochs', type=int, default=1)
+    p.add_argument('--gen-threads', type=int, nargs='+', default=[1, 2])
+    p.add_argument('--gen-batches', type=int, nargs='+', default=[256])
+    args = p.parse_args()
+    from threadpoolctl import threadpool_limits
+    threadpool_limits(args.threads)
+    print(f'cores {os.cpu_count()}, load average {os.getloadavg()[0]:.2f} (shared machine: '
+          'other work runs beside this)')
+    if 'pr' in args.only:
+        bench_pr(args.pr_size, args.repeats, not args.no_naive, args.threads)
+    if 'kin' in args.only:
+        bench_kin(args.kin_n, args.repeats, 10_000)
+    if 'em' in args.only:
+        bench_em(args.em_iterations, args.em_batch)
+    if 'gen' in args.only:
+        bench_gen(args.gen_epochs, args.gen_threads, args.gen_batches)
+    print(f'load average at the end {os.getloadavg()[0]:.2f}')
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

@@ -209,14 +209,63 @@ class _Problem:
         return self.c * (self.sets[a].n2[ia] + self.sets[b].n2[ib]) + _ETA
 
 
-def _kth_radius_sq(p: _Problem, a: int, k: int, row_batch: int, col_batch: int) -> np.ndarray:
-    """Reference k-th smallest D of each row of set a (itself excluded by index), float64."""
+def _sort_by_row_then_value(rows: np.ndarray, vals: np.ndarray) -> np.ndarray:
+    """Order of (row, float32 value) pairs: one int64 argsort (float32 bits made monotone)."""
+    bits = vals.astype(np.float32).view(np.uint32).astype(np.int64)
+    key = np.where(bits & 0x80000000, 0xFFFFFFFF - bits, bits | 0x80000000)
+    return np.argsort(key | (rows.astype(np.int64) << 32), kind='stable')
+
+
+class _Radii:
+    """Each row's radius^2 known to lie in [lo, hi] (scaled units); exact values on demand.
+
+    ``exact(idx)`` gives the reference k-th smallest D of rows idx (float64, original units)
+    from the row's candidates within 2E of its k-th float32 value (computed once per row).
+    """
+
+    def __init__(self, p: _Problem, a: int, k: int, rows: np.ndarray, cols: np.ndarray,
+                 vals: np.ndarray) -> None:
+        s = p.sets[a]
+        n = len(s)
+        order = _sort_by_row_then_value(rows, vals)
+        rows, cols, vals = rows[order], cols[order], vals[order].astype(np.float64)
+        starts = np.searchsorted(rows, np.arange(n))
+        counts = np.diff(np.append(starts, len(rows)))
+        if np.any(counts < k):  # cannot happen: the subset's k nearest are always kept
+            raise AssertionError('precision_recall: fewer than k candidates in a row')
+        first_k = (starts[:, None] + np.arange(k)[None, :]).ravel()
+        v_k = vals[starts + k - 1]
+        e_k = p.bound(a, rows[first_k], a, cols[first_k]).reshape(n, k).max(axis=1)
+        # k candidates have D <= v_k + e_k; every D >= its float32 value - E
+        self.hi = v_k + e_k
+        self.lo = v_k - (p.c * (s.n2 + s.n2.max()) + _ETA)
+        keep = vals <= self.hi[rows] + p.bound(a, rows, a, cols)
+        self.rows, self.cols = rows[keep], cols[keep]
+        self.starts = np.searchsorted(self.rows, np.arange(n + 1))
+        self.k, self.x = k, s.x
+        self.value = np.full(n, np.nan)
+
+    def exact(self, idx: np.ndarray) -> np.ndarray:
+        todo = np.unique(idx[np.isnan(self.value[idx])])
+        if todo.size:
+            first, lens = self.starts[todo], self.starts[todo + 1] - self.starts[todo]
+            offs = np.cumsum(lens) - lens
+            sel = np.arange(lens.sum()) - np.repeat(offs, lens) + np.repeat(first, lens)
+            rows = self.rows[sel]
+            d = pair_sq_distances(self.x, self.x, rows, self.cols[sel])
+            order = np.lexsort((d, rows))
+            self.value[todo] = d[order][np.searchsorted(rows[order], todo) + self.k - 1]
+        return self.value[idx]
+
+
+def _radius_candidates(p: _Problem, a: int, k: int, row_batch: int, col_batch: int) -> _Radii:
+    """Radius intervals of set a's rows (k-th neighbour, itself excluded by index)."""
     s = p.sets[a]
     n = len(s)
     ops = p.ops
     nmax = float(s.n2.max())
     # 1. Upper bound of each row's k-th float32 distance from a fixed column subset.
-    m = min(n, max(k + 1, col_batch // 8))
+    m = min(n, max(k + 1, col_batch // 16))
     sub = np.unique(np.linspace(0, n - 1, m).round().astype(np.int64))
     pos = np.full(n, -1)
     pos[sub] = np.arange(len(sub))
@@ -247,27 +296,14 @@ def _kth_radius_sq(p: _Problem, a: int, k: int, row_batch: int, col_batch: int) 
                 i, j, v = ops.under(d, thr[c0 + j0:c1], per_row=False, col0=j0)
                 parts.append((j + c0, i + r0, v))
             del d
-    rows = np.concatenate([q[0] for q in parts])
-    cols = np.concatenate([q[1] for q in parts])
-    vals = np.concatenate([q[2] for q in parts])
-    del parts
-    # 3. Reference values of the pairs within 2E of each row's k-th float32 value.
-    order = np.lexsort((vals, rows))
-    rows, cols, vals = rows[order], cols[order], vals[order]
-    starts = np.searchsorted(rows, np.arange(n))
-    counts = np.diff(np.append(starts, len(rows)))
-    if np.any(counts < k):  # cannot happen: the subset's k nearest are always kept
-        raise AssertionError('precision_recall: fewer than k candidates in a row')
-    first_k = starts[:, None] + np.arange(k)[None, :]
-    v_k = vals[starts + k - 1]
-    e_k = p.bound(a, np.repeat(np.arange(n), k), a, cols[first_k].ravel()).reshape(n, k)
-    e_k = e_k.max(axis=1)
-    keep = vals <= (v_k + e_k)[rows] + p.bound(a, rows, a, cols)
-    rows, cols = rows[keep], cols[keep]
-    exact = pair_sq_distances(s.x, s.x, rows, cols)
-    order = np.lexsort((exact, rows))
-    starts = np.searchsorted(rows[order], np.arange(n))
-    return exact[order][starts + k - 1]
+    # 3. Intervals from the k-th float32 value; exact values later, for the rows that need them.
+    return _Radii(p, a, k, *(np.concatenate([q[c] for q in parts]) for c in range(3)))
+
+
+def _kth_radius_sq(p: _Problem, a: int, k: int, row_batch: int, col_batch: int) -> np.ndarray:
+    """Reference k-th smallest D of each row of set a (itself excluded by index), float64."""
+    radii = _radius_candidates(p, a, k, row_batch, col_batch)
+    return radii.exact(np.arange(len(p.sets[a])))
 
 
 def _sub_block(ops, a: int, r0: int, r1: int, sub: np.ndarray):
@@ -278,42 +314,44 @@ def _sub_block(ops, a: int, r0: int, r1: int, sub: np.ndarray):
     return ops.left[a][r0:r1] @ ops.right[a][sub].T
 
 
-def _cross_membership(p: _Problem, rad_g: np.ndarray, rad_r: np.ndarray, row_batch: int,
+def _cross_membership(p: _Problem, rad_g: _Radii, rad_r: _Radii, row_batch: int,
                       col_batch: int) -> tuple[np.ndarray, np.ndarray]:
     """One pass over the generated (set 1) x real (set 0) blocks, for both directions.
 
-    Returns (g_in_real: some real t with D(g, t) <= rad_r(t), per generated sample;
-             r_in_gen: some generated t with D(r, t) <= rad_g(t), per real sample).
+    Returns (g_in_real: some real t with D(g, t) <= radius_r(t)^2, per generated sample;
+             r_in_gen: some generated t with D(r, t) <= radius_g(t)^2, per real sample).
+    A pair is decided by its float32 value when it is more than E inside the radius interval's
+    low end or beyond its high end; the rest, few, by the reference D and the exact radius.
     """
     g, r = p.sets[1], p.sets[0]
     ops = p.ops
-    rs_r, rs_g = rad_r * p.s2, rad_g * p.s2  # radii in scaled units (exact)
-    thr_r = _up32(rs_r + p.c * (r.n2 + g.n2.max()) + _ETA)  # per real column
-    thr_g = _up32(rs_g + p.c * (g.n2 + r.n2.max()) + _ETA)  # per generated row
+    thr_r = _up32(rad_r.hi + p.c * (r.n2 + g.n2.max()) + _ETA)  # per real column
+    thr_g = _up32(rad_g.hi + p.c * (g.n2 + r.n2.max()) + _ETA)  # per generated row
     g_in = np.zeros(len(g), dtype=bool)
     r_in = np.zeros(len(r), dtype=bool)
-    open_g, open_r = [], []  # undecided pairs (within E of the radius)
+    open_g, open_r = [], []  # undecided pairs
     for r0 in range(0, len(g), row_batch):
         r1 = min(len(g), r0 + row_batch)
         for c0 in range(0, len(r), col_batch):
             c1 = min(len(r), c0 + col_batch)
             d = ops.block(1, r0, r1, 0, c0, c1)
-            for per_row, inside, rad, (qa, ta) in ((False, g_in, rs_r, (1, 0)),
-                                                   (True, r_in, rs_g, (0, 1))):
+            for per_row, inside, rad, opened in ((False, g_in, rad_r, open_g),
+                                                 (True, r_in, rad_g, open_r)):
                 i, j, v = ops.under(d, thr_g[r0:r1] if per_row else thr_r[c0:c1], per_row)
                 gi, rj = i + r0, j + c0
-                q, t = (gi, rj) if qa == 1 else (rj, gi)  # query, its manifold's sample
+                # query, and the sample of the other set whose ball it may lie in
+                (q, qa), (t, ta) = ((rj, 0), (gi, 1)) if per_row else ((gi, 1), (rj, 0))
                 e = p.bound(qa, q, ta, t)
-                inside[q[v + e <= rad[t]]] = True
-                unsure = np.abs(v - rad[t]) <= e
-                (open_g if qa == 1 else open_r).append((q[unsure], t[unsure]))
+                inside[q[v + e <= rad.lo[t]]] = True
+                unsure = (v + e > rad.lo[t]) & (v - e <= rad.hi[t])
+                opened.append((q[unsure], t[unsure]))
             del d
     for inside, opened, qs, ts, rad in ((g_in, open_g, g, r, rad_r), (r_in, open_r, r, g, rad_g)):
         q = np.concatenate([o[0] for o in opened])
         t = np.concatenate([o[1] for o in opened])
         todo = ~inside[q]
         q, t = q[todo], t[todo]
-        inside[q[pair_sq_distances(qs.x, ts.x, q, t) <= rad[t]]] = True
+        inside[q[pair_sq_distances(qs.x, ts.x, q, t) <= rad.exact(t)]] = True
     return g_in, r_in
 
 
@@ -340,8 +378,8 @@ def _precision_recall(real: np.ndarray, generated: np.ndarray, k: int, row_batch
     p = _Problem([xr, xg], device)
     if p.fallback:
         return precision_recall_reference(xr, xg, k)
-    rad_r = _kth_radius_sq(p, 0, k, row_batch, col_batch)
-    rad_g = _kth_radius_sq(p, 1, k, row_batch, col_batch)
+    rad_r = _radius_candidates(p, 0, k, row_batch, col_batch)
+    rad_g = _radius_candidates(p, 1, k, row_batch, col_batch)
     g_in, r_in = _cross_membership(p, rad_g, rad_r, row_batch, col_batch)
     return float(np.mean(g_in)), float(np.mean(r_in))
 

@@ -11,7 +11,8 @@
         execution, E-step, M-step, value update and the rest.
 3. gen: seconds per training epoch on 15750 demonstrations per family for torch threads and
         batch sizes (measurement only: training defaults are not changed), and the projected
-        sequential wall time of the paper and quick profiles at the profiles' batch size.
+        sequential wall time of the paper, study and quick profiles at the profiles' batch
+        size (the measured epoch time scaled by the profile's data set size).
 4. kin: kinematic execution of 10^5 trajectories on 2 threads with and without the
         below-table check, flags compared with the exhaustive per-step check on a subset.
 
@@ -232,7 +233,7 @@ def bench_gen(epochs: int, threads_list, batches) -> None:
                     per[family, threads, batch] = s
                     print(f'{family:8s} threads={threads} batch={batch:5d}: {s:.3f} s/epoch')
     torch.set_num_threads(1)
-    for prof in (profiles.PAPER, profiles.QUICK):
+    for prof in (p for p in profiles.PROFILES.values() if p.name != 'tiny'):
         total = 0.0
         for spec in grid.PAPER_GRID:
             if spec.model_id not in prof.models:

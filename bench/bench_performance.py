@@ -29,11 +29,12 @@ import subprocess
 import sys
 import tempfile
 import time
-import tracemalloc
 
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
+from bench_evaluator import _timed as _traced  # noqa: E402
+from bench_evaluator import _trajectory_sets  # noqa: E402
 from summary import record  # noqa: E402
 
 PRDC_DIR = Path(os.environ.get('PRDC_DIR', Path.home() / '.cache' / 'latent-policy-bench' /
@@ -51,34 +52,12 @@ def _best(fn, repeats: int):
     return min(walls), walls, out
 
 
-def _traced(fn):
-    """(output, wall s, peak MiB of numpy/python allocations above the inputs)."""
-    tracemalloc.start()
-    tracemalloc.reset_peak()
-    t0 = time.perf_counter()
-    out = fn()
-    wall = time.perf_counter() - t0
-    _, peak = tracemalloc.get_traced_memory()
-    tracemalloc.stop()
-    return out, wall, peak / 2 ** 20
-
-
 def _spread(walls) -> str:
     lo, hi = min(walls), max(walls)
     return f'best {lo:.2f} s, spread {lo:.2f}-{hi:.2f} s ({len(walls)} runs)'
 
 
 # --- 1. precision/recall --------------------------------------------------------------------
-
-def _trajectory_sets(n: int, seed: int):
-    """Two sets of 553-d trajectories on a curved 6-d manifold (as bench_evaluator.py)."""
-    rng = np.random.default_rng(seed)
-    w1 = rng.standard_normal((6, 64))
-    w2 = rng.standard_normal((64, 553)) * 0.1
-    real = np.tanh(rng.standard_normal((n, 6)) @ w1) @ w2
-    gen = np.tanh((rng.standard_normal((n, 6)) * 0.9 + 0.1) @ w1) @ w2
-    return real.astype(np.float32), gen.astype(np.float32)
-
 
 def _prdc():
     """prdc 0.2's compute_prdc, pip-installed (no deps: it needs numpy and scikit-learn) into

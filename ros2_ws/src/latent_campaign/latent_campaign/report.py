@@ -219,6 +219,15 @@ def _csv(path: Path, rows: list[dict], cols: list[str]) -> None:
     atomic_write(path, write, mode='w')
 
 
+def _save(fig, out: Path, name: str, dpi: int = 110) -> str:
+    """Lay out, write and close one figure; returns its file name (relative to the report)."""
+    import matplotlib.pyplot as plt
+    fig.tight_layout()
+    fig.savefig(out / name, dpi=dpi)
+    plt.close(fig)
+    return name
+
+
 def _figures(folder: Path, out: Path, a: dict) -> dict[str, str]:
     import matplotlib
     matplotlib.use('Agg')
@@ -245,10 +254,7 @@ def _figures(folder: Path, out: Path, a: dict) -> dict[str, str]:
         ax.set_xlabel('episodes')
         ax.set_ylabel('mean reward')
         ax.legend(fontsize=7, ncol=2)
-    fig.tight_layout()
-    figs['figure3'] = 'figure3_learning_curves.png'
-    fig.savefig(out / figs['figure3'], dpi=110)
-    plt.close(fig)
+    figs['figure3'] = _save(fig, out, 'figure3_learning_curves.png', dpi=110)
 
     fig, ax = plt.subplots(1, 2, figsize=(10, 3.5))
     ids = [r['model_id'] for r in rows]
@@ -258,10 +264,7 @@ def _figures(folder: Path, out: Path, a: dict) -> dict[str, str]:
     ax[1].set_title('DiR per model')
     for x in ax:
         x.tick_params(axis='x', rotation=45)
-    fig.tight_layout()
-    figs['figure4'] = 'figure4_dip_dir.png'
-    fig.savefig(out / figs['figure4'], dpi=110)
-    plt.close(fig)
+    figs['figure4'] = _save(fig, out, 'figure4_dip_dir.png', dpi=110)
 
     fig, ax = plt.subplots(figsize=(5, 4))
     for fam, marker in (('vae', 'o'), ('infogan', 's')):
@@ -274,10 +277,7 @@ def _figures(folder: Path, out: Path, a: dict) -> dict[str, str]:
     ax.set_ylabel('precision')
     ax.set_title('precision vs recall per model')
     ax.legend()
-    fig.tight_layout()
-    figs['figure5'] = 'figure5_precision_recall.png'
-    fig.savefig(out / figs['figure5'], dpi=110)
-    plt.close(fig)
+    figs['figure5'] = _save(fig, out, 'figure5_precision_recall.png', dpi=110)
 
     if base:
         fig, ax = plt.subplots(figsize=(6, 4))
@@ -296,10 +296,7 @@ def _figures(folder: Path, out: Path, a: dict) -> dict[str, str]:
         ax.set_ylabel('mean reward')
         ax.set_title('data efficiency: latent EM vs direct trajectory search')
         ax.legend(fontsize=7)
-        fig.tight_layout()
-        figs['baseline'] = 'figure_baseline.png'
-        fig.savefig(out / figs['baseline'], dpi=110)
-        plt.close(fig)
+        figs['baseline'] = _save(fig, out, 'figure_baseline.png', dpi=110)
 
     logs = {r['model_id']: folder / 'models' / r['model_id'] / 'training_log.csv' for r in rows}
     if all(p.is_file() for p in logs.values()) and logs:
@@ -323,10 +320,7 @@ def _figures(folder: Path, out: Path, a: dict) -> dict[str, str]:
         for x in axes:
             x.set_xlabel('epoch')
             x.legend(fontsize=6, ncol=3)
-        fig.tight_layout()
-        figs['training'] = 'figure_training_curves.png'
-        fig.savefig(out / figs['training'], dpi=100)
-        plt.close(fig)
+        figs['training'] = _save(fig, out, 'figure_training_curves.png', dpi=100)
     return figs
 
 

@@ -142,7 +142,11 @@ def run_training(env: Environment, config: EMConfig, run_dir: str | os.PathLike,
     if resuming:
         path = folder.load_latest(trainer)
         if path is not None:
-            logger.info('resuming %s after iteration %d', folder.path, trainer.iteration)
+            logger.info('resuming %s from %s: %d of %d iterations done, %d episodes used',
+                        folder.path, path.name, trainer.iteration, config.iterations,
+                        trainer.logs[-1].episodes if trainer.logs else 0)
+        else:
+            logger.info('resuming %s: no checkpoint yet, starting at iteration 0', folder.path)
     stopped = False
     while trainer.iteration < config.iterations:
         if should_stop is not None and should_stop():

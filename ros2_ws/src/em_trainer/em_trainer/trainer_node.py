@@ -7,11 +7,20 @@ batch.  Every episode is published reliably on ``episodes`` (latent_policy_msgs/
 of a run holds the whole learning curve; feedback comes once per iteration.
 
 Bad goals get STATUS_INVALID_GOAL and the reason; cancel stops at the next iteration boundary
-with the checkpoint on disk (the run resumes from its folder); a peer that stops answering gives
-STATUS_PEER_UNAVAILABLE with the service's name, not a hang.
+with the checkpoint on disk (the run resumes from its folder, and the log says where it resumed);
+a peer that stops answering gives STATUS_PEER_UNAVAILABLE with the service's name, not a hang.
+
+Checked before any work (issue 14): ``output_dir`` must lie inside ``results_root`` when that is
+set (a relative one is taken from it), have no name over 255 bytes and be writable; a folder
+whose newest checkpoint does not load is refused with its path; ``reward_target`` must be a
+finite number in [0, 1]; ``iterations`` <= ``max_iterations`` (10000) and ``batch_size`` <=
+``max_batch_size`` (1024 episodes: one reset/generate/execute request each, within the
+simulator's and generator's own limits).  Writable parameters (applied at run time):
+peer_timeout, publish_images; the others are read-only.
 """
 from __future__ import annotations
 
+import math
 import time
 
 import numpy as np
@@ -25,8 +34,12 @@ from latent_policy_common.node_runtime import (
     OneGoalAtATime,
     PeerUnavailableError,
     ServiceCaller,
+    check_writable_dir,
+    confined_path,
     declare,
     finish_goal,
+    forward_logging,
+    live_parameters,
     run_node,
 )
 from latent_policy_msgs.action import TrainPolicy
@@ -112,9 +125,19 @@ class EMTrainerNode(Node):
     def __init__(self):
         super().__init__('em_trainer')
         timeout = float(declare(self, 'peer_timeout', 60.0,
-                                'Seconds to wait for the simulator or generator'))
+                                'Seconds to wait for the simulator or generator',
+                                float_range=(0.1, 3600.0)))
         self.with_images = bool(declare(self, 'publish_images', True,
                                         'Put each observation image into its Episode'))
+        self.results_root = declare(self, 'results_root', '',
+                                    'Folder every output_dir must lie in ("" = not confined)',
+                                    read_only=True)
+        self.max_iterations = int(declare(self, 'max_iterations', 10000,
+                                          'Most EM iterations per goal', read_only=True,
+                                          integer_range=(1, 1 << 31)))
+        self.max_batch_size = int(declare(self, 'max_batch_size', 1024,
+                                          'Most episodes per iteration', read_only=True,
+                                          integer_range=(2, 1 << 20)))
         threads = int(declare(self, 'threads', 1, 'Torch CPU threads', read_only=True))
         self.device = declare(self, 'device', 'cpu', 'Torch device (reserved)', read_only=True)
         import torch
@@ -128,7 +151,31 @@ class EMTrainerNode(Node):
         self.episode_pub = self.create_publisher(Episode, 'episodes', EPISODE_QOS)
         self.server = OneGoalAtATime(self, TrainPolicy, 'train_policy', self.execute,
                                      'a training run')
+        live_parameters(self, {
+            'peer_timeout': (None, self.set_timeout),
+            'publish_images': (None, lambda v: setattr(self, 'with_images', bool(v)))})
+        forward_logging(self, 'em_trainer')  # the core's resume line reaches the node log
         self.get_logger().info('em_trainer ready')
+
+    def set_timeout(self, seconds: float) -> None:
+        for caller in (self.reset_srv, self.execute_srv, self.generate_srv, self.select_srv):
+            caller.timeout = float(seconds)
+
+    def check_output_dir(self, output_dir: str):
+        """The run folder, resolved and checked; ValueError with the reason."""
+        from em_trainer.runs import RunFolder
+        folder = confined_path(output_dir, self.results_root or None, 'output_dir')
+        check_writable_dir(folder, 'output_dir')
+        found = RunFolder(folder).checkpoints()
+        if found:
+            import torch
+            try:
+                torch.load(found[-1][1], weights_only=True)
+            except Exception as e:  # noqa: BLE001 - torch raises several types for bad files
+                raise ValueError(f'{found[-1][1]} does not load ({type(e).__name__}: '
+                                 f'{str(e)[:200]}); remove it to resume from the checkpoint '
+                                 'before, or use another output_dir') from None
+        return folder
 
     def execute(self, goal_handle):
         from em_trainer.runs import run_training
@@ -147,10 +194,25 @@ class EMTrainerNode(Node):
             problems.append(f'unknown method {method!r}')
         if goal.iterations < 1:
             problems.append('iterations must be >= 1')
+        if goal.iterations > self.max_iterations:
+            problems.append(f'iterations={goal.iterations} exceeds the limit '
+                            f'{self.max_iterations} (parameter max_iterations)')
         if goal.batch_size < 2:
             problems.append('batch_size must be >= 2 (advantages need a batch)')
+        if goal.batch_size > self.max_batch_size:
+            problems.append(f'batch_size={goal.batch_size} exceeds the limit '
+                            f'{self.max_batch_size} (parameter max_batch_size)')
+        if not (math.isfinite(goal.reward_target) and 0.0 <= goal.reward_target <= 1.0):
+            problems.append(f'reward_target must be a finite number in [0, 1] (rewards lie '
+                            f'there), got {goal.reward_target}')
+        folder = None
         if not goal.output_dir:
             problems.append('output_dir is required (checkpoints and the learning curve)')
+        else:
+            try:
+                folder = self.check_output_dir(goal.output_dir)
+            except ValueError as e:
+                problems.append(str(e))
         if method == TrainPolicy.Goal.METHOD_LATENT and not goal.model_id:
             problems.append('model_id is required for the latent EM')
         if problems:
@@ -190,7 +252,7 @@ class EMTrainerNode(Node):
                 max_reward=float(log.max_reward), success_rate=float(log.success_rate)))
 
         try:
-            res = run_training(env, config, goal.output_dir, on_iteration=on_iteration,
+            res = run_training(env, config, folder, on_iteration=on_iteration,
                                on_episodes=on_episodes,
                                should_stop=lambda: goal_handle.is_cancel_requested)
         except PeerUnavailableError as e:
@@ -200,12 +262,15 @@ class EMTrainerNode(Node):
             return finish(R.STATUS_INTERNAL_ERROR, str(e))
         except ValueError as e:
             return finish(R.STATUS_INVALID_GOAL, str(e))
+        except OSError as e:
+            return finish(R.STATUS_INTERNAL_ERROR, f'cannot write the run in {goal.output_dir}: '
+                                                   f'{e}')
         result.max_average_reward = float(res['max_average_reward'])
         result.mean_rewards = [float(v) for v in res['mean_rewards']]
         result.success_rates = [float(v) for v in res['success_rates']]
         result.episodes = [int(v) for v in res['episodes']]
         result.episodes_to_target = int(res['episodes_to_target'])
-        result.output_dir = str(goal.output_dir)
+        result.output_dir = str(folder)
         if res.get('stopped'):
             return finish(R.STATUS_CANCELLED, f'cancelled after iteration '
                                               f'{res["iterations_completed"]}; checkpoint in '

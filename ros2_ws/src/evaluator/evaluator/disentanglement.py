@@ -84,12 +84,14 @@ def disentanglement(generated: Mapping[tuple[int, int], np.ndarray],
                     training: Mapping[tuple[int, int, int], np.ndarray],
                     intervention_values: list[float],
                     settings: EvaluationSettings,
-                    progress: Callable[[float], None] | None = None) -> DisentanglementResult:
+                    progress: Callable[[float], None] | None = None,
+                    check_cancel: Callable[[], None] | None = None) -> DisentanglementResult:
     """Phases 2 and 3 of Appendix A.
 
     generated[(l, d)]: (n, 6) end states of intervention I_d on latent dim l.
     training[(l, d, r)]: (n, 6) resampled training end states of resample r for that test.
-    Keys must cover l < Na, d < D, r < p exactly.
+    Keys must cover l < Na, d < D, r < p exactly.  ``check_cancel()`` is called before each
+    chunk of permutation tests; it raises to abandon the computation.
     """
     n_d, n_p = settings.interventions, settings.resamples
     comps = np.asarray(settings.components)
@@ -112,6 +114,8 @@ def disentanglement(generated: Mapping[tuple[int, int], np.ndarray],
     # its splits, so each test costs one (N_s 2n x 2n) @ (2n x B) product.
     tests_per_chunk = max(1, settings.mmd_chunk // n_s)
     for start in range(0, n_tests, tests_per_chunk):
+        if check_cancel is not None:
+            check_cancel()
         chunk = keys[start:start + tests_per_chunk]
         pooled, members = [], []
         for (li, d, r) in chunk:

@@ -7,7 +7,23 @@ batch of samples on ``evaluation_samples`` (so a bag can recompute the measures)
 on ``metrics``, and returns (and optionally saves) the result.
 
 Bad goals are answered with STATUS_INVALID_GOAL and the reason; a cancelled goal stops at the
-next batch; a peer that stops answering gives STATUS_PEER_UNAVAILABLE, never a hang.
+next batch (sampling) or the next distance block / chunk of permutation tests (computing), well
+within a second; a peer that stops answering gives STATUS_PEER_UNAVAILABLE, never a hang.
+
+Limits (read-only parameters, issue 14), checked before anything is allocated and answered with
+STATUS_INVALID_GOAL naming the limit: ``max_interventions`` 100 (D),
+``max_samples_per_intervention`` 400 (n; one chunk of kernels is 64 (2n)^2 float64, 330 MB at
+the limit), ``max_resamples`` 1000 (p), ``max_permutations`` 1000, ``max_permutation_work``
+(2n)^2 (permutations + 1) <= 64640000 per MMD test (4x the paper's 400^2 x 101: the time of one
+chunk of tests, which is how often a cancel is looked at), ``max_l3_anchors`` 10000,
+``max_l3_points`` 20000,
+``max_pr_samples`` 100000, ``max_pr_k`` 100, and ``max_trajectories`` 200000 trajectories
+sampled by one goal in all (N_alpha D n + anchors x points + pr_samples; the paper's settings
+need about 50000).  Results: ``output_dir`` (or the ``results_dir`` parameter) must lie inside
+``results_root`` when that is set (a relative output_dir is taken from it); an existing
+``<model>.json`` is never replaced unless ``overwrite_results`` is true; names too long for the
+file system, unwritable folders and paths outside the root are refused before any work.
+Writable parameters (applied at run time): batch_size, peer_timeout; the others are read-only.
 """
 from __future__ import annotations
 
@@ -31,8 +47,11 @@ from latent_policy_common.node_runtime import (
     OneGoalAtATime,
     PeerUnavailableError,
     ServiceCaller,
+    check_writable_dir,
+    confined_path,
     declare,
     finish_goal,
+    live_parameters,
     run_node,
 )
 from latent_policy_msgs.action import EvaluateModel
@@ -41,6 +60,31 @@ from latent_policy_msgs.srv import ExecuteTrajectories, GenerateTrajectories, Se
 
 RELIABLE = QoSProfile(depth=1000, history=HistoryPolicy.KEEP_LAST,
                       reliability=ReliabilityPolicy.RELIABLE)
+
+# Per-goal limits: (parameter, settings field, default, description).  See the module docstring.
+GOAL_LIMITS = (
+    ('max_interventions', 'interventions', 100, 'Most interventions D per latent dim'),
+    ('max_samples_per_intervention', 'samples_per_intervention', 400,
+     'Most samples n per intervention (kernel memory grows as n^2)'),
+    ('max_resamples', 'resamples', 1000, 'Most resampled training sets p'),
+    ('max_permutations', 'permutations', 1000, 'Most permutations per MMD test'),
+    ('max_l3_anchors', 'l3_anchors', 10000, 'Most L3 anchors'),
+    ('max_l3_points', 'l3_points', 20000, 'Most points per L3 neighbourhood'),
+    ('max_pr_samples', 'pr_samples', 100000, 'Most precision/recall samples'),
+    ('max_pr_k', 'pr_k', 100, 'Largest precision/recall k'),
+)
+
+
+def sampled_trajectories(settings: M.EvaluationSettings, latent_dim: int) -> int:
+    """Trajectories one goal generates and executes (what max_trajectories bounds)."""
+    total = 0
+    if M.MEASURE_DIP_DIR in settings.measures:
+        total += latent_dim * settings.interventions * settings.samples_per_intervention
+    if M.MEASURE_L3 in settings.measures:
+        total += settings.l3_anchors * settings.l3_points
+    if M.MEASURE_PRECISION_RECALL in settings.measures:
+        total += settings.pr_samples
+    return total
 
 
 def settings_from_goal(goal) -> M.EvaluationSettings:
@@ -116,11 +160,29 @@ class EvaluatorNode(Node):
     def __init__(self):
         super().__init__('evaluator')
         self.batch_size = int(declare(self, 'batch_size', 1000,
-                                      'Trajectories per generate/execute request'))
+                                      'Trajectories per generate/execute request',
+                                      integer_range=(1, 16384)))
         timeout = float(declare(self, 'peer_timeout', 120.0,
-                                'Seconds to wait for the generator or simulator'))
+                                'Seconds to wait for the generator or simulator',
+                                float_range=(0.1, 3600.0)))
         self.results_dir = declare(self, 'results_dir', '',
-                                   'Default folder for result JSON files ("" = goal decides)')
+                                   'Default folder for result JSON files ("" = goal decides)',
+                                   read_only=True)
+        self.results_root = declare(self, 'results_root', '',
+                                    'Folder every result must lie in ("" = not confined)',
+                                    read_only=True)
+        self.overwrite = bool(declare(self, 'overwrite_results', False,
+                                      'Replace an existing <model>.json result', read_only=True))
+        self.limits = {field: int(declare(self, name, default, desc, read_only=True,
+                                          integer_range=(1, 1 << 31)))
+                       for name, field, default, desc in GOAL_LIMITS}
+        self.limit_names = {field: name for name, field, _, _ in GOAL_LIMITS}
+        self.max_work = int(declare(self, 'max_permutation_work', 4 * 400 ** 2 * 101,
+                                    'Most (2n)^2 (permutations + 1) per MMD test',
+                                    read_only=True, integer_range=(1, 1 << 62)))
+        self.max_trajectories = int(declare(self, 'max_trajectories', 200000,
+                                            'Most trajectories sampled by one goal',
+                                            read_only=True, integer_range=(1, 1 << 31)))
         self.generate_srv = ServiceCaller(self, GenerateTrajectories, 'generate_trajectories',
                                           timeout)
         self.execute_srv = ServiceCaller(self, ExecuteTrajectories, 'execute_trajectories',
@@ -132,7 +194,41 @@ class EvaluatorNode(Node):
         self._datasets: dict[str, object] = {}
         self.server = OneGoalAtATime(self, EvaluateModel, 'evaluate_model', self.execute,
                                      'an evaluation')
+        live_parameters(self, {'batch_size': (None, lambda v: setattr(self, 'batch_size', v)),
+                               'peer_timeout': (None, self.set_timeout)})
         self.get_logger().info('evaluator ready')
+
+    def set_timeout(self, seconds: float) -> None:
+        for caller in (self.generate_srv, self.execute_srv, self.select_srv):
+            caller.timeout = float(seconds)
+
+    def check_limits(self, settings: M.EvaluationSettings) -> None:
+        """ValueError naming the limit when a goal asks for more than the node allows."""
+        for field, top in self.limits.items():
+            value = getattr(settings, field)
+            if value > top:
+                raise ValueError(f'{field}={value} exceeds the limit {top} (parameter '
+                                 f'{self.limit_names[field]})')
+        if M.MEASURE_DIP_DIR in settings.measures:
+            work = (2 * settings.samples_per_intervention) ** 2 * (settings.permutations + 1)
+            if work > self.max_work:
+                raise ValueError(f'(2n)^2 (permutations + 1) = {work} per MMD test exceeds the '
+                                 f'limit {self.max_work} (parameter max_permutation_work); '
+                                 'use fewer samples_per_intervention or permutations')
+
+    def result_path(self, goal, model_id: str) -> Path | None:
+        """Where the result goes (checked: inside results_root, writable, not replacing an
+        existing result unless overwrite_results); None when nothing is written."""
+        out_dir = goal.output_dir or self.results_dir
+        if not out_dir:
+            return None
+        folder = confined_path(out_dir, self.results_root or None, 'output_dir')
+        check_writable_dir(folder, 'output_dir')
+        path = confined_path(f'{model_id}.json', str(folder), 'result file')
+        if path.exists() and not self.overwrite:
+            raise ValueError(f"{path} exists; results are never replaced unless the node's "
+                             'overwrite_results parameter is true (choose another output_dir)')
+        return path
 
     # --- peers ----------------------------------------------------------------------------
     def _generate(self, model_id: str, latents: np.ndarray) -> np.ndarray:
@@ -165,7 +261,8 @@ class EvaluatorNode(Node):
 
     def _dataset(self, path: str):
         if path not in self._datasets:
-            self._datasets[path] = load_dataset(path)
+            data = load_dataset(path)
+            self._datasets = {path: data}  # keep one: a client cannot grow the node
         return self._datasets[path]
 
     # --- the goal -------------------------------------------------------------------------
@@ -179,7 +276,8 @@ class EvaluatorNode(Node):
 
         try:
             settings = settings_from_goal(goal)
-        except (ValueError, TypeError) as e:
+            self.check_limits(settings)
+        except (ValueError, TypeError, OverflowError) as e:
             return finish(R.STATUS_INVALID_GOAL, f'invalid settings: {e}')
         if not goal.dataset_path:
             return finish(R.STATUS_INVALID_GOAL, 'dataset_path is required (the training '
@@ -196,6 +294,16 @@ class EvaluatorNode(Node):
             return finish(R.STATUS_INVALID_GOAL, f'unknown model {goal.model_id!r}: '
                                                  f'{sel.message}')
         info = sel.info
+        try:
+            settings.check_latent_dim(int(info.latent_dim))
+            n_traj = sampled_trajectories(settings, int(info.latent_dim))
+            if n_traj > self.max_trajectories:
+                raise ValueError(f'these settings sample {n_traj} trajectories; the limit is '
+                                 f'{self.max_trajectories} per goal (parameter '
+                                 'max_trajectories)')
+            path = self.result_path(goal, info.model_id)
+        except ValueError as e:
+            return finish(R.STATUS_INVALID_GOAL, str(e))
         evaluation_id = f'{info.model_id}-{settings.seed}-{uuid.uuid4().hex[:8]}'
         stamp = lambda: self.get_clock().now().to_msg()  # noqa: E731
 
@@ -233,11 +341,10 @@ class EvaluatorNode(Node):
             return finish(R.STATUS_INTERNAL_ERROR, str(e))
         result.metrics = metrics_msg(res, info.model_id, info.family, stamp())
         self.metrics_pub.publish(result.metrics)
-        out_dir = goal.output_dir or self.results_dir
-        if out_dir:
-            path = Path(out_dir) / f'{info.model_id}.json'
+        if path is not None:
             try:
-                M.save_result(path, res, overwrite=True)
+                path.parent.mkdir(parents=True, exist_ok=True)
+                M.save_result(path, res, overwrite=self.overwrite)
                 result.result_path = str(path)
             except OSError as e:
                 return finish(R.STATUS_INTERNAL_ERROR, f'cannot write {path}: {e}')

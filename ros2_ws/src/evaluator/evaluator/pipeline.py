@@ -293,7 +293,7 @@ def recompute_from_samples(records: Iterable[SampleRecord | Mapping[str, Any]],
         result.disentanglement = disentanglement(
             {k: r.end_states for k, r in gen.items()},
             {k: r.end_states for k, r in res.items()}, values, settings,
-            progress=stage(STAGE_DIP))
+            progress=stage(STAGE_DIP), check_cancel=check_stop)
     if MEASURE_L3 in settings.measures:
         check_stop()
         hood = {}
@@ -313,7 +313,7 @@ def recompute_from_samples(records: Iterable[SampleRecord | Mapping[str, Any]],
                              f'settings.pr_samples={settings.pr_samples}')
         result.precision, result.recall = precision_recall(
             ref, gen_t, k=settings.pr_k, row_batch=settings.pr_row_batch,
-            col_batch=settings.pr_col_batch)
+            col_batch=settings.pr_col_batch, check_cancel=check_stop)
         result.pr_counts = {'generated': int(gen_t.shape[0]), 'reference': int(ref.shape[0])}
         if progress is not None:
             progress(STAGE_PR, 1.0)

@@ -14,6 +14,8 @@ row_batch x col_batch float64 block (67 MB at the defaults), never the N x N mat
 """
 from __future__ import annotations
 
+from typing import Callable
+
 import numpy as np
 
 
@@ -64,7 +66,8 @@ def _block_sq(q: _Set, qi: np.ndarray | slice, t: _Set, c0: int, c1: int,
     return d2
 
 
-def _kth_radius_sq(s: _Set, k: int, row_batch: int, col_batch: int) -> np.ndarray:
+def _kth_radius_sq(s: _Set, k: int, row_batch: int, col_batch: int,
+                   check_cancel: Callable[[], None] | None = None) -> np.ndarray:
     """Squared distance of each sample to its k-th nearest neighbour in s, itself excluded."""
     n = len(s)
     fix = np.unique(s.ids).size < n  # some rows repeat: their distances must be exactly 0
@@ -73,6 +76,8 @@ def _kth_radius_sq(s: _Set, k: int, row_batch: int, col_batch: int) -> np.ndarra
         r1 = min(n, r0 + row_batch)
         best = np.full((r1 - r0, k), np.inf)
         for c0 in range(0, n, col_batch):
+            if check_cancel is not None:  # cooperative cancel between blocks (issue 14)
+                check_cancel()
             c1 = min(n, c0 + col_batch)
             d2 = _block_sq(s, slice(r0, r1), s, c0, c1, fix)
             lo, hi = max(r0, c0), min(r1, c1)
@@ -88,7 +93,8 @@ def _kth_radius_sq(s: _Set, k: int, row_batch: int, col_batch: int) -> np.ndarra
 
 
 def _cross_membership(g: _Set, r: _Set, rad_g: np.ndarray, rad_r: np.ndarray, row_batch: int,
-                      col_batch: int) -> tuple[np.ndarray, np.ndarray]:
+                      col_batch: int, check_cancel: Callable[[], None] | None = None
+                      ) -> tuple[np.ndarray, np.ndarray]:
     """One pass over the generated x real blocks, for both directions.
 
     Returns (g_in_real: some real t with ||g - t||^2 <= rad_r(t), per generated sample;
@@ -100,6 +106,8 @@ def _cross_membership(g: _Set, r: _Set, rad_g: np.ndarray, rad_r: np.ndarray, ro
     for r0 in range(0, len(g), row_batch):
         r1 = min(len(g), r0 + row_batch)
         for c0 in range(0, len(r), col_batch):
+            if check_cancel is not None:
+                check_cancel()
             c1 = min(len(r), c0 + col_batch)
             d2 = _block_sq(g, slice(r0, r1), r, c0, c1, fix)
             g_in[r0:r1] |= np.any(d2 <= rad_r[None, c0:c1], axis=1)
@@ -118,10 +126,12 @@ def manifold_radii(samples: np.ndarray, k: int = 3, row_batch: int = 1024,
 
 
 def precision_recall(real: np.ndarray, generated: np.ndarray, k: int = 3,
-                     row_batch: int = 1024, col_batch: int = 8192) -> tuple[float, float]:
+                     row_batch: int = 1024, col_batch: int = 8192,
+                     check_cancel: Callable[[], None] | None = None) -> tuple[float, float]:
     """(precision, recall) of ``generated`` against ``real`` (Kynkaanniemi et al. 2019).
 
     real (N_r, ...), generated (N_g, ...): flattened per sample; both need more than k samples.
+    ``check_cancel()`` is called between distance blocks; it raises to abandon the computation.
     """
     if k < 1:
         raise ValueError(f'k must be >= 1, got {k}')
@@ -140,9 +150,9 @@ def precision_recall(real: np.ndarray, generated: np.ndarray, k: int = 3,
         xr, xg = xr.astype(dt), xg.astype(dt)
     ids_r, ids_g = _group_ids(xr, xg)
     sr, sg = _Set(xr, ids_r), _Set(xg, ids_g)
-    rad_r = _kth_radius_sq(sr, k, row_batch, col_batch)
-    rad_g = _kth_radius_sq(sg, k, row_batch, col_batch)
-    g_in, r_in = _cross_membership(sg, sr, rad_g, rad_r, row_batch, col_batch)
+    rad_r = _kth_radius_sq(sr, k, row_batch, col_batch, check_cancel)
+    rad_g = _kth_radius_sq(sg, k, row_batch, col_batch, check_cancel)
+    g_in, r_in = _cross_membership(sg, sr, rad_g, rad_r, row_batch, col_batch, check_cancel)
     return float(np.mean(g_in)), float(np.mean(r_in))
 
 

@@ -10,6 +10,7 @@ of the batch, so no result depends on the order in which batches are produced or
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass, fields
+import math
 from typing import Any
 
 import numpy as np
@@ -27,6 +28,12 @@ MEASURES = (MEASURE_DIP_DIR, MEASURE_L3, MEASURE_PRECISION_RECALL)
 DIP_SCORE_MEAN_MMD = 'mean_mmd'
 DIP_SCORE_MEAN_EXCESS = 'mean_excess'
 DIP_SCORES = (DIP_SCORE_MEAN_MMD, DIP_SCORE_MEAN_EXCESS)
+
+# Sanity bounds of the real-valued settings (issue 14): beyond them a measure is degenerate
+# (gamma -> inf: every kernel value 0, DiP = DiR = 0) or the eps-ball / intervention leaves any
+# prior's mass (latents are N(0, 1) or U(-1, 1)).  The paper's values are 15, 1.5 and 0.2.
+MAX_MMD_GAMMA = 1e6
+MAX_LATENT_RANGE = 10.0
 
 # Named random streams (stable integers: changing one changes every result drawn from it).
 _STREAMS = {
@@ -129,11 +136,18 @@ class EvaluationSettings:
              and all(0 <= c < contracts.END_STATE_DIM for c in self.components),
              f'components must be distinct indices in [0, {contracts.END_STATE_DIM}), '
              f'got {self.components}')
-        need(self.mmd_gamma > 0, f'mmd_gamma must be > 0, got {self.mmd_gamma}')
+        for name in ('mmd_gamma', 'significance', 'l3_epsilon', 'intervention_range'):
+            value = getattr(self, name)
+            need(value is None or (isinstance(value, (int, float, np.floating, np.integer))
+                                   and not isinstance(value, bool) and math.isfinite(value)),
+                 f'{name} must be a finite number, got {value!r}')
+        need(0 < self.mmd_gamma <= MAX_MMD_GAMMA,
+             f'mmd_gamma must lie in (0, {MAX_MMD_GAMMA:g}], got {self.mmd_gamma}')
         need(self.interventions >= 2,
              f'interventions (D) must be >= 2 (I_d divides by D - 1), got {self.interventions}')
-        need(self.intervention_range is None or self.intervention_range > 0,
-             f'intervention_range must be > 0 or None, got {self.intervention_range}')
+        need(self.intervention_range is None or 0 < self.intervention_range <= MAX_LATENT_RANGE,
+             f'intervention_range must lie in (0, {MAX_LATENT_RANGE:g}] or be None, got '
+             f'{self.intervention_range}')
         need(self.samples_per_intervention >= 2,
              'samples_per_intervention (n) must be >= 2 (the unbiased MMD^2 divides by n - 1), '
              f'got {self.samples_per_intervention}')
@@ -146,7 +160,8 @@ class EvaluationSettings:
         need(self.dip_top >= 1, f'dip_top must be >= 1, got {self.dip_top}')
         need(self.mmd_chunk >= 1, f'mmd_chunk must be >= 1, got {self.mmd_chunk}')
         need(self.l3_anchors >= 1, f'l3_anchors must be >= 1, got {self.l3_anchors}')
-        need(self.l3_epsilon > 0, f'l3_epsilon (eps) must be > 0, got {self.l3_epsilon}')
+        need(0 < self.l3_epsilon <= MAX_LATENT_RANGE,
+             f'l3_epsilon (eps) must lie in (0, {MAX_LATENT_RANGE:g}], got {self.l3_epsilon}')
         need(2 <= self.l3_train < self.l3_points,
              f'l3_train must satisfy 2 <= l3_train < l3_points (a test set must remain), '
              f'got l3_train={self.l3_train}, l3_points={self.l3_points}')

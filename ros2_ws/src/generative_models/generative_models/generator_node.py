@@ -3,16 +3,24 @@
 Services (relative names):
   generate_trajectories  latent_policy_msgs/GenerateTrajectories: latents [N, Na] -> (N, 7, 79)
   select_model           latent_policy_msgs/SelectModel: switch the served model (an id of the
-                         models_dir registry, or a model folder); loaded models are cached
+                         models_dir registry, or a model folder inside models_dir); loaded
+                         models are cached (LRU, model_cache_size) by resolved folder and the
+                         weights' sha256, never by what a spec claims
 Topics:
   latent_action  (sub)   std_msgs/Float32MultiArray, one latent alpha
   trajectory     (pub)   trajectory_msgs/JointTrajectory: g(alpha) as velocities, 0.1 s steps
   model_info     (pub)   latent_policy_msgs/ModelInfo, latched (reliable, transient local)
 Wrong latent size, NaN/inf, an empty batch or an unknown model get an error status and the
-reason; the node keeps serving.
+reason; the node keeps serving.  Limits (read-only parameters, answered with
+STATUS_INVALID_REQUEST naming the limit): ``max_latents`` per generate request (default 16384,
+about 36 MB of trajectories, well under a second on one core); folders outside ``models_dir``, a
+spec whose model_id is not its folder's name, and latents whose trajectories are not finite are
+refused.  Requests are served one at a time (one torch module; a batch at the limit answers
+within about a second, so select_model waits at most that long).
 """
 from __future__ import annotations
 
+from collections import OrderedDict
 import json
 import threading
 
@@ -23,7 +31,14 @@ from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from std_msgs.msg import Float32MultiArray
 from trajectory_msgs.msg import JointTrajectory
 
-from generative_models.registry import CheckpointError, list_models, load_model, resolve_model_dir
+from generative_models.registry import (
+    CheckpointError,
+    ModelPathError,
+    confined_model_dir,
+    list_models,
+    load_model,
+    model_fingerprint,
+)
 from latent_policy_common import conversions as cv
 from latent_policy_common.node_runtime import declare, guarded, run_node
 from latent_policy_msgs.msg import ModelInfo
@@ -40,6 +55,14 @@ def model_info(model, folder) -> ModelInfo:
                      checkpoint=str(folder), spec_json=json.dumps(model.spec, default=str))
 
 
+def check_finite(traj: np.ndarray) -> None:
+    """Outputs are checked as well as inputs: huge finite latents can overflow the network."""
+    bad = int(np.count_nonzero(~np.isfinite(traj)))
+    if bad:
+        raise ValueError(f'these latents give {bad} non-finite trajectory values (latents far '
+                         'outside the prior overflow the generator); nothing is returned')
+
+
 class TrajectoryGeneratorNode(Node):
 
     def __init__(self):
@@ -51,11 +74,18 @@ class TrajectoryGeneratorNode(Node):
         self.device = declare(self, 'device', 'cpu', 'Torch device: cpu | cuda | auto',
                               read_only=True)
         threads = int(declare(self, 'threads', 1, 'Torch CPU threads', read_only=True))
+        self.cache_size = int(declare(self, 'model_cache_size', 4,
+                                      'Loaded models kept (least recently used dropped first)',
+                                      read_only=True, integer_range=(1, 64)))
+        self.max_latents = int(declare(self, 'max_latents', 16384,
+                                       'Most latents in one generate_trajectories request',
+                                       read_only=True, integer_range=(1, 1 << 20)))
         import torch
         torch.set_num_threads(max(1, threads))
         self.lock = threading.Lock()
-        self.cache: dict[str, object] = {}
-        self.folders: dict[str, object] = {}
+        # (resolved folder, weights sha256) -> model; bounded LRU (issue 14, defects 1-2)
+        self.cache: OrderedDict[tuple[str, str], object] = OrderedDict()
+        self.model_folder = ''
         self.model = None
         self.info_pub = self.create_publisher(ModelInfo, 'model_info', LATCHED)
         self.traj_pub = self.create_publisher(JointTrajectory, 'trajectory', RELIABLE)
@@ -73,23 +103,29 @@ class TrajectoryGeneratorNode(Node):
             f' (models_dir {self.models_dir})')
 
     def select(self, key: str):
+        folder = confined_model_dir(key, self.models_dir)
         with self.lock:
-            model = self.cache.get(key)
+            _, sha = model_fingerprint(folder)
+            cache_key = (str(folder), sha)
+            model = self.cache.get(cache_key)
             if model is None:
-                folder = resolve_model_dir(key, self.models_dir)
                 model = load_model(folder, device=self.device)
-                self.folders[model.model_id] = folder
-                self.cache[key] = self.cache[model.model_id] = model
+                self.cache[cache_key] = model
+                while len(self.cache) > self.cache_size:
+                    self.cache.popitem(last=False)
+            self.cache.move_to_end(cache_key)
             changed = self.model is not model
             self.model = model
+            self.model_folder = str(folder)
         if changed:
             self.info_pub.publish(self.info(model))
             self.get_logger().info(f'serving {model.model_id} ({model.family}, '
-                                   f'N_alpha={model.latent_dim}, prior {model.prior})')
+                                   f'N_alpha={model.latent_dim}, prior {model.prior}) from '
+                                   f'{folder}')
         return model
 
     def info(self, model) -> ModelInfo:
-        return model_info(model, self.folders.get(model.model_id, ''))
+        return model_info(model, self.model_folder)
 
     def on_select(self, req, resp):
         R = SelectModel.Response
@@ -101,7 +137,10 @@ class TrajectoryGeneratorNode(Node):
             return resp
         try:
             model = self.select(req.model_id)
-        except CheckpointError as e:
+        except ModelPathError as e:
+            resp.status, resp.message = R.STATUS_INVALID_REQUEST, str(e)
+            return resp
+        except (CheckpointError, OSError) as e:
             resp.status, resp.message = R.STATUS_UNKNOWN_MODEL, str(e)
             return resp
         resp.status, resp.info = R.STATUS_OK, self.info(model)
@@ -124,6 +163,9 @@ class TrajectoryGeneratorNode(Node):
             n, dim = int(req.num_latents), int(req.latent_dim)
             if n == 0:
                 raise ValueError('empty latent batch')
+            if n > self.max_latents:
+                raise ValueError(f'{n} latents exceed the limit of {self.max_latents} per '
+                                 'request (parameter max_latents); split the batch')
             if dim != model.latent_dim:
                 raise ValueError(f'{model.model_id} has latent_dim {model.latent_dim}, '
                                  f'request says {dim}')
@@ -132,6 +174,7 @@ class TrajectoryGeneratorNode(Node):
                 raise ValueError(f'{z.size} values do not make {n} latents of {dim}')
             with self.lock:
                 traj = model.generate(z.reshape(n, dim))
+            check_finite(traj)
         except ValueError as e:
             resp.status, resp.message = R.STATUS_INVALID_REQUEST, str(e)
             return resp
@@ -150,6 +193,7 @@ class TrajectoryGeneratorNode(Node):
             z = np.asarray(msg.data, np.float32).reshape(1, -1)
             with self.lock:
                 traj = model.generate(z)[0]
+            check_finite(traj)
         except ValueError as e:
             self.get_logger().warning(f'latent_action rejected: {e}')
             return

@@ -34,8 +34,16 @@ LOG_FILE = 'training_log.csv'
 CHECKPOINT_FILE = 'checkpoint.pt'
 
 
+# Largest N_alpha a spec may declare (the paper's grid uses 1..10; larger is a corrupt spec).
+MAX_LATENT_DIM = 256
+
+
 class CheckpointError(ValueError):
     """A model folder or checkpoint that is missing, corrupt or does not match its spec."""
+
+
+class ModelPathError(CheckpointError):
+    """A requested model that lies outside the models folder, or a name no folder can have."""
 
 
 def file_sha256(path: str | os.PathLike) -> str:
@@ -117,6 +125,46 @@ def resolve_model_dir(path_or_id: str | os.PathLike,
     raise CheckpointError(f'model {str(path_or_id)!r} not found{where}{known}')
 
 
+def confined_model_dir(key: str, models_dir: str | os.PathLike) -> Path:
+    """The resolved folder (symlinks followed, '..' folded) of model ``key``: an id under
+    ``models_dir`` or a path to a folder inside it (a relative path is taken from it).
+
+    Raises ModelPathError for an empty key, a NUL byte, a name the file system cannot hold, or a
+    folder outside ``models_dir``; CheckpointError when no finished model is there.
+    """
+    if not isinstance(key, str) or not key or '\x00' in key:
+        raise ModelPathError(f'model {key!r}: not a model id or folder')
+    base = Path(os.path.realpath(models_dir))
+    try:
+        folder = Path(os.path.realpath(base / key))
+        if base not in folder.parents:
+            raise ModelPathError(f'model {key!r} resolves to {folder}, outside the models folder '
+                                 f'{base}: only models inside it are served')
+        if not (folder / SPEC_FILE).is_file():
+            resolve_model_dir(folder, base)  # raises the not-found / unfinished reason
+    except OSError as e:
+        raise ModelPathError(f'model {key[:80]!r}...: {e.strerror or e}') from None
+    return folder
+
+
+def model_fingerprint(folder: str | os.PathLike) -> tuple[dict[str, Any], str]:
+    """(validated spec, sha256 of the weights file) of a model folder whose spec's model_id is
+    the folder's name; what a cache of loaded models is keyed by, never by what a spec claims.
+    """
+    folder = Path(folder)
+    spec = read_spec(folder)
+    if spec['model_id'] != folder.name:
+        raise CheckpointError(f'{folder / SPEC_FILE} says model_id {spec["model_id"]!r} but its '
+                              f'folder is {folder.name!r}: refused (a model is served under its '
+                              "folder's name only)")
+    weights = folder / spec.get('weights_file', WEIGHTS_FILE)
+    if not weights.is_file():
+        raise CheckpointError(f'weights file {weights} is missing')
+    if Path(os.path.realpath(weights)).parent != Path(os.path.realpath(folder)):
+        raise CheckpointError(f'weights file {weights} links outside its model folder: refused')
+    return spec, file_sha256(weights)
+
+
 def read_spec(model_dir: str | os.PathLike) -> dict[str, Any]:
     """The validated spec.json of a model folder."""
     path = Path(model_dir) / SPEC_FILE
@@ -132,6 +180,20 @@ def read_spec(model_dir: str | os.PathLike) -> dict[str, Any]:
     for key in ('model_id', 'family', 'latent_dim', 'prior', 'weights_sha256'):
         if key not in spec:
             raise CheckpointError(f'{path}: missing field {key!r}')
+    if not isinstance(spec['model_id'], str) or not spec['model_id']:
+        raise CheckpointError(f'{path}: model_id must be a non-empty string, got '
+                              f'{spec["model_id"]!r}')
+    dim = spec['latent_dim']
+    if isinstance(dim, bool) or not isinstance(dim, int) or not 1 <= dim <= MAX_LATENT_DIM:
+        raise CheckpointError(f'{path}: latent_dim must be an integer in [1, {MAX_LATENT_DIM}], '
+                              f'got {dim!r}')
+    weights = spec.get('weights_file', WEIGHTS_FILE)
+    if not isinstance(weights, str) or weights in ('', '.', '..') or Path(weights).name != weights:
+        raise CheckpointError(f'{path}: weights_file must be a file name inside the model '
+                              f'folder, got {weights!r}')
+    if not isinstance(spec['weights_sha256'], str) or not re.fullmatch(
+            r'[0-9a-f]{64}', spec['weights_sha256']):
+        raise CheckpointError(f'{path}: weights_sha256 is not a sha256 hex digest')
     if spec['family'] not in FAMILIES:
         raise CheckpointError(f'{path}: unknown family {spec["family"]!r}')
     if spec['prior'] != FAMILY_PRIOR[spec['family']]:

@@ -4,21 +4,36 @@
   multi-threaded executor, so a node can call other nodes' services from its own callbacks;
 - ``ServiceCaller``: a blocking service call with a timeout that gives a clear error instead of a
   hang when a peer stops answering;
-- ``declare(node, name, default, description, read_only)``: parameter with a descriptor;
+- ``declare(node, name, default, description, read_only, ...)``: parameter with a descriptor
+  (and an integer / floating-point range that rclpy enforces);
+- ``live_parameters(node, {name: apply})``: writable parameters applied at run time by on-set
+  callbacks that validate first (every other parameter of a node is declared read_only);
+- ``confined_path(path, root, what)``: a request's path resolved and confined to a root folder;
+- ``forward_logging(node, name)``: a core's stdlib logger into the node's log;
 - ``OneGoalAtATime``: an action server that runs one goal at a time (others are rejected),
-  accepts cancels, and ``finish_goal`` that ends a goal with a status and a logged message;
+  accepts cancels, ends a goal whose callback raised with STATUS_INTERNAL_ERROR and the reason
+  (never the silent abort rclpy would report as status 0), and ``finish_goal`` that ends a
+  goal with a status and a logged message;
 - ``guarded(node)``: wraps a service callback so that an unexpected exception is logged with
   its traceback and answered with STATUS_INTERNAL_ERROR instead of killing the node.
 """
 from __future__ import annotations
 
 import functools
+import logging
+import os
+from pathlib import Path
 import threading
 import time
 import traceback
 from typing import Any, Callable
 
-from rcl_interfaces.msg import ParameterDescriptor
+from rcl_interfaces.msg import (
+    FloatingPointRange,
+    IntegerRange,
+    ParameterDescriptor,
+    SetParametersResult,
+)
 import rclpy
 from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
 from rclpy.node import Node
@@ -28,10 +43,129 @@ class PeerUnavailableError(RuntimeError):
     """A service another node should provide is not there or did not answer in time."""
 
 
-def declare(node: Node, name: str, default: Any, description: str, read_only: bool = False):
-    node.declare_parameter(name, default, ParameterDescriptor(description=description,
-                                                              read_only=read_only))
+# File-system limits (Linux): one path component, and a whole path.
+NAME_MAX = 255
+PATH_MAX = 4095
+
+
+def declare(node: Node, name: str, default: Any, description: str, read_only: bool = False,
+            integer_range: tuple[int, int] | None = None,
+            float_range: tuple[float, float] | None = None):
+    """Declare a parameter with its descriptor; a range is enforced by rclpy (start-up value
+    included) and shown by ``ros2 param describe``."""
+    desc = ParameterDescriptor(description=description, read_only=read_only)
+    if integer_range is not None:
+        desc.integer_range = [IntegerRange(from_value=int(integer_range[0]),
+                                           to_value=int(integer_range[1]), step=0)]
+    if float_range is not None:
+        desc.floating_point_range = [FloatingPointRange(from_value=float(float_range[0]),
+                                                        to_value=float(float_range[1]),
+                                                        step=0.0)]
+    node.declare_parameter(name, default, desc)
     return node.get_parameter(name).value
+
+
+def live_parameters(node: Node, live: dict[str, tuple[Callable[[Any], None] | None,
+                                                     Callable[[Any], None]]]) -> None:
+    """Apply changes of the named writable parameters at run time.
+
+    ``live[name] = (check, apply)``: ``check(value)`` (may be None) raises ValueError with the
+    reason before rclpy accepts a value (type, range and read_only are rclpy's own checks);
+    ``apply(value)`` runs after it was accepted.  A SetParameters naming any other parameter
+    that is not read_only is refused, so no writable parameter is silently ignored.
+    """
+    def on_set(params):
+        for p in params:
+            if p.name not in live:
+                if node.has_parameter(p.name) and not node.describe_parameter(
+                        p.name).read_only:  # (a parameter being declared is not refused)
+                    return SetParametersResult(successful=False,
+                                               reason=f'{p.name} cannot change at run time')
+                continue
+            check = live[p.name][0]
+            try:
+                if check is not None:
+                    check(p.value)
+            except ValueError as e:
+                return SetParametersResult(successful=False, reason=f'{p.name}: {e}')
+        return SetParametersResult(successful=True)
+
+    def after_set(params):
+        for p in params:
+            if p.name in live:
+                live[p.name][1](p.value)
+                node.get_logger().info(f'parameter {p.name} = {p.value!r} applied')
+
+    node.add_on_set_parameters_callback(on_set)
+    node.add_post_set_parameters_callback(after_set)
+
+
+def confined_path(path: str, root: str | os.PathLike | None, what: str) -> Path:
+    """``path`` from a request, resolved (symlinks followed, '..' folded) and checked.
+
+    Refuses (ValueError with the reason) an empty path, a NUL byte, a component over NAME_MAX
+    bytes or a path over PATH_MAX bytes, and, when ``root`` is given, anything that does not lie
+    in ``root`` (a relative path is taken relative to ``root``).
+    """
+    if not isinstance(path, str) or not path:
+        raise ValueError(f'{what} is empty')
+    if '\x00' in path:
+        raise ValueError(f'{what} contains a NUL byte')
+    if len(path.encode()) > PATH_MAX:
+        raise ValueError(f'{what} is {len(path.encode())} bytes long (the limit is {PATH_MAX})')
+    long = [c for c in Path(path).parts if len(c.encode()) > NAME_MAX]
+    if long:
+        raise ValueError(f'{what} has a name of {len(long[0].encode())} bytes (the file-system '
+                         f'limit is {NAME_MAX}): {long[0][:40]}...')
+    p = Path(path)
+    if root:
+        base = Path(os.path.realpath(root))
+        resolved = Path(os.path.realpath(base / p))
+        if resolved != base and base not in resolved.parents:
+            raise ValueError(f"{what} {path!r} lies outside {base} (the node's root for it)")
+        return resolved
+    return Path(os.path.realpath(p))
+
+
+def check_writable_dir(path: Path, what: str) -> None:
+    """ValueError unless ``path`` is a folder that can be written, or can be created (its
+    nearest existing parent is a writable folder)."""
+    probe = path
+    while not probe.exists():
+        if probe.parent == probe:
+            break
+        probe = probe.parent
+    if probe == path and not path.is_dir():
+        raise ValueError(f'{what} {path} exists and is not a folder')
+    if not probe.is_dir() or not os.access(probe, os.W_OK | os.X_OK):
+        raise ValueError(f'{what} {path} cannot be written ({probe} is not a writable folder)')
+
+
+class _NodeLogHandler(logging.Handler):
+    def __init__(self, node: Node):
+        super().__init__()
+        self.node = node
+
+    def emit(self, record: logging.LogRecord) -> None:
+        log = self.node.get_logger()
+        msg = self.format(record)
+        if record.levelno >= logging.ERROR:
+            log.error(msg)
+        elif record.levelno >= logging.WARNING:
+            log.warning(msg)
+        elif record.levelno >= logging.INFO:
+            log.info(msg)
+        else:
+            log.debug(msg)
+
+
+def forward_logging(node: Node, name: str, level: int = logging.INFO) -> None:
+    """Send the stdlib logger ``name`` of a core (e.g. 'em_trainer') to the node's log, as
+    pyrobosim's set_global_logger does: core messages appear in the node logs."""
+    logger = logging.getLogger(name)
+    logger.setLevel(level)
+    if not any(isinstance(h, _NodeLogHandler) for h in logger.handlers):
+        logger.addHandler(_NodeLogHandler(node))
 
 
 def guarded(node: Node, handler: Callable) -> Callable:
@@ -66,7 +200,16 @@ class OneGoalAtATime:
 
         def run(goal_handle):
             with self.lock:
-                return execute(goal_handle)
+                try:
+                    return execute(goal_handle)
+                except Exception as e:  # noqa: BLE001 - reported to the caller and logged
+                    node.get_logger().error(f'{what} failed: {e!r}\n{traceback.format_exc()}')
+                    result = action_type.Result()
+                    if not goal_handle.is_active:
+                        return result
+                    return finish_goal(node, goal_handle, result,
+                                       action_type.Result.STATUS_INTERNAL_ERROR,
+                                       f'internal error: {type(e).__name__}: {e}', what)
 
         self.server = ActionServer(node, action_type, name, run, goal_callback=on_goal,
                                    cancel_callback=lambda _g: CancelResponse.ACCEPT,

@@ -14,6 +14,19 @@ Topics:
 Service publish_camera (std_srvs/Trigger) renders the current scene and publishes it.
 Batched reset_scenes returns its images in the response and publishes none.
 Malformed requests get STATUS_INVALID_REQUEST and the reason; the node keeps serving.
+
+Limits per request (read-only parameters, issue 14; a request over one is answered
+STATUS_INVALID_REQUEST naming the limit and its parameter), chosen so that one request answers
+within a few seconds on one idle core: ``max_trajectories`` 16384 kinematic trajectories (about
+1.5 s), ``max_physics_trajectories`` 16 in physics mode (pybullet steps each one: about 0.13 s
+each), ``max_image_pixels`` 1048576 per image (1024 x 1024: about 1 s to render) and
+``max_batch_pixels`` 4194304 over all images of one reset_scenes (256 images of 128 x 128),
+``max_scenes`` 4096 seeds.  Task states must lie in the task patch, as reset_scene's do.
+All services share one pybullet client and run one at a time (one mutually exclusive callback
+group and a lock): pybullet is not thread-safe, so a cheap request waits for the batch before it,
+which the limits keep to a few seconds.
+Writable parameters (applied at run time, validated by on-set callbacks): joint_state_rate,
+motion_realtime, check_table, publish_on_reset; every other parameter is read-only.
 """
 from __future__ import annotations
 
@@ -29,8 +42,9 @@ from std_srvs.srv import Trigger
 
 from latent_policy_common import contracts
 from latent_policy_common import conversions as cv
-from latent_policy_common.node_runtime import declare, guarded, run_node
+from latent_policy_common.node_runtime import declare, guarded, live_parameters, run_node
 from latent_policy_msgs.srv import ExecuteTrajectories, ResetScene, ResetScenes
+from yumi_sim_bridge import task
 from yumi_sim_bridge.simulator import CAMERA_EYE, CAMERA_TARGET, MODES, YumiSim
 
 IMAGE_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
@@ -55,7 +69,8 @@ class YumiSimNode(Node):
                         read_only=True))
         gravity = bool(declare(self, 'gravity', False, 'Physics mode under gravity',
                                read_only=True))
-        rate = float(declare(self, 'joint_state_rate', 2.0, 'joint_states rate (Hz)'))
+        rate = float(declare(self, 'joint_state_rate', 2.0, 'joint_states rate (Hz), 0 = off',
+                             float_range=(0.0, 100.0)))
         self.motion_realtime = bool(declare(self, 'motion_realtime', True,
                                             'Pace as_motion joint states at 0.1 s per step'))
         self.check_table = bool(declare(self, 'check_table', True,
@@ -83,11 +98,58 @@ class YumiSimNode(Node):
         self.create_service(ExecuteTrajectories, 'execute_trajectories',
                             guarded(self, self.on_execute),
                             callback_group=group)
-        self.create_timer(1.0 / rate if rate > 0 else 1e9, self.publish_joint_state)
+        self.joint_timer = self.create_timer(1.0 / rate if rate > 0 else 1e9,
+                                             self.publish_joint_state)
+        self.declare_limits()
         with self.lock:
             self.sim.reset(self.seed)
         self.get_logger().info(f'yumi_sim ready: {w}x{h} images, {self.mode} execution, '
                                f'scene seed {self.seed}')
+
+    # --- limits and run-time parameters (issue 14) -----------------------------------------
+    def declare_limits(self) -> None:
+        def limit(name, default, what, top):
+            return int(declare(self, name, default, what, read_only=True,
+                               integer_range=(1, top)))
+        self.max_trajectories = limit('max_trajectories', 16384,
+                                      'Most trajectories per kinematic execute request', 1 << 20)
+        self.max_physics = limit('max_physics_trajectories', 16,
+                                 'Most trajectories per physics-mode execute request', 4096)
+        self.max_image_pixels = limit('max_image_pixels', 1 << 20,
+                                      'Most pixels (width x height) of one image', 4096 * 4096)
+        self.max_batch_pixels = limit('max_batch_pixels', 1 << 22,
+                                      'Most pixels over all images of one reset_scenes', 1 << 28)
+        self.max_scenes = limit('max_scenes', 4096, 'Most seeds per reset_scenes', 1 << 20)
+
+        def flag(attr):
+            return None, lambda v: setattr(self, attr, bool(v))
+        live_parameters(self, {'joint_state_rate': (None, self.set_joint_state_rate),
+                               'motion_realtime': flag('motion_realtime'),
+                               'check_table': flag('check_table'),
+                               'publish_on_reset': flag('publish_on_reset')})
+
+    def set_joint_state_rate(self, rate: float) -> None:
+        self.destroy_timer(self.joint_timer)
+        self.joint_timer = self.create_timer(1.0 / rate if rate > 0 else 1e9,
+                                             self.publish_joint_state)
+
+    def check_image_size(self, w: int | None, h: int | None, count: int = 1) -> None:
+        """Pixel limits of one image and of a batch, checked before anything is rendered."""
+        w, h = w or self.sim.width, h or self.sim.height
+        if w * h > self.max_image_pixels:
+            raise ValueError(f'a {w}x{h} image has {w * h} pixels; the limit is '
+                             f'{self.max_image_pixels} (parameter max_image_pixels)')
+        if count * w * h > self.max_batch_pixels:
+            raise ValueError(f'{count} images of {w}x{h} are {count * w * h} pixels; the limit '
+                             f'is {self.max_batch_pixels} per request (parameter '
+                             'max_batch_pixels)')
+
+    def check_batch(self, n: int, mode: str) -> None:
+        top, name = ((self.max_physics, 'max_physics_trajectories') if mode == 'physics'
+                     else (self.max_trajectories, 'max_trajectories'))
+        if n > top:
+            raise ValueError(f'{n} trajectories exceed the limit of {top} per {mode} request '
+                             f'(parameter {name}); split the batch')
 
     # --- topics ---------------------------------------------------------------------------
     def publish_joint_state(self, q: np.ndarray | None = None, qdot=None) -> None:
@@ -110,6 +172,7 @@ class YumiSimNode(Node):
         R = ResetScene.Response
         try:
             w, h = (req.image_width or None), (req.image_height or None)
+            self.check_image_size(w, h)
             with self.lock:
                 img, (pos, quat), z = self.sim.reset(int(req.seed), w, h)
             self.q = np.asarray(contracts.HOME_POSE, dtype=np.float64).copy()
@@ -140,7 +203,12 @@ class YumiSimNode(Node):
         try:
             if len(req.seeds) == 0:
                 raise ValueError('no seeds given')
+            if len(req.seeds) > self.max_scenes:
+                raise ValueError(f'{len(req.seeds)} seeds exceed the limit of {self.max_scenes} '
+                                 'per request (parameter max_scenes)')
             w, h = (req.image_width or None), (req.image_height or None)
+            if req.render:
+                self.check_image_size(w, h, len(req.seeds))
             with self.lock:
                 images, z = self.sim.reset_batch([int(s) for s in req.seeds], req.render, w, h)
         except ValueError as e:
@@ -157,16 +225,19 @@ class YumiSimNode(Node):
         R = ExecuteTrajectories.Response
         try:
             n = int(req.num_trajectories)
-            traj = cv.trajectories_from_flat(req.trajectories, n, req.num_joints, req.num_steps)
             mode = req.mode or self.mode
             if mode not in MODES:
                 raise ValueError(f'unknown mode {mode!r}; expected one of {MODES}')
+            self.check_batch(n, mode)
+            traj = cv.trajectories_from_flat(req.trajectories, n, req.num_joints, req.num_steps)
             z = None
             if len(req.task_states):
                 z = cv.from_float_field(req.task_states, np.float64)
                 if z.size != 3 * n:
                     raise ValueError(f'task_states must hold {n} x 3 values, got {z.size}')
                 z = z.reshape(n, 3)
+                for row in z:  # the patch reset_scene draws from (task.check_task_state)
+                    task.check_task_state(row)
             if req.as_motion and n != 1:
                 raise ValueError(f'as_motion executes one trajectory; got {n}')
             with self.lock:

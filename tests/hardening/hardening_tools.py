@@ -5,12 +5,15 @@ from pathlib import Path
 import shutil
 import time
 
-from hypothesis import HealthCheck, settings
+from hypothesis import HealthCheck, Phase, settings
 from hypothesis import strategies as st
 
-# Bounded example counts: the whole fuzz suite stays under about two minutes.
+# Bounded example counts: the whole fuzz suite stays under about two minutes.  No shrinking:
+# against live processes a failing example is reported as drawn (shrinking a hang would retry
+# it for minutes).
 FUZZ = settings(deadline=None, database=None, derandomize=True, print_blob=False,
-                suppress_health_check=list(HealthCheck))
+                suppress_health_check=list(HealthCheck),
+                phases=[Phase.explicit, Phase.generate])
 
 # Strings a hostile peer sends where a model id, a path or a measure name is expected.
 HOSTILE_STRINGS = st.one_of(

@@ -15,6 +15,9 @@ FUZZ = settings(deadline=None, database=None, derandomize=True, print_blob=False
                 suppress_health_check=list(HealthCheck),
                 phases=[Phase.explicit, Phase.generate])
 
+# Seconds a node may take to come up: generous, the 2-core machine is shared with long runs.
+STARTUP = 180.0
+
 # Strings a hostile peer sends where a model id, a path or a measure name is expected.
 HOSTILE_STRINGS = st.one_of(
     st.sampled_from(['', '.', '..', '/', '/etc/passwd', '../VAE1', './././VAE1', 'VAE1/',

@@ -7,7 +7,7 @@ from __future__ import annotations
 import json
 import time
 
-from hardening_tools import run_goal
+from hardening_tools import STARTUP, run_goal
 import pytest
 
 
@@ -24,7 +24,7 @@ def egraph(launch, ros_client, tiny_models, tmp_path):
              launch('evaluator', 'evaluator', params={'results_root': str(root),
                                                       'peer_timeout': 20.0}, namespace='/he')]
     client = ActionClient(ros_client.node, EvaluateModel, '/he/evaluate_model')
-    assert client.wait_for_server(timeout_sec=60.0), procs[-1].output()
+    assert client.wait_for_server(timeout_sec=STARTUP), procs[-1].output()
     return procs, client, root
 
 

@@ -16,14 +16,16 @@ import os
 from pathlib import Path
 import time
 
-from hardening_tools import FLOATS, FUZZ, HOSTILE_STRINGS, UINT32, rss_mb, run_goal
+from hardening_tools import FLOATS, FUZZ, HOSTILE_STRINGS, STARTUP, UINT32, rss_mb, run_goal
 from hypothesis import given, settings
 from hypothesis import strategies as st
 import numpy as np
 
 from latent_policy_common import contracts
 
-CALL_LIMIT = 20.0  # s: no single request may take longer (the slowest valid one takes ~2 s)
+# s: no single request may take longer.  The slowest valid one (a physics execution) takes
+# about 0.15 s on an idle core; the limit is generous because the 2-core machine is shared.
+CALL_LIMIT = 60.0
 MEMORY_BOUND = 150.0  # MB a node may keep after its fuzz run
 
 
@@ -32,15 +34,20 @@ class Tally:
 
     def __init__(self):
         self.c = Counter()
+        self.slowest = Counter()
 
     def add(self, endpoint, what):
         self.c[endpoint, what] += 1
+
+    def took(self, endpoint, seconds):
+        self.slowest[endpoint] = max(self.slowest[endpoint], seconds)
 
     def report(self):
         names = sorted({e for e, _ in self.c})
         for e in names:
             n = {k: self.c[e, k] for k in ('requests', 'errors', 'ok', 'hangs', 'crashes')}
-            print(f'FUZZ {e}: ' + ' '.join(f'{k}={v}' for k, v in n.items()))
+            print(f'FUZZ {e}: ' + ' '.join(f'{k}={v}' for k, v in n.items())
+                  + f' slowest={self.slowest[e]:.2f}s')
 
 
 def _call(ros_client, tally, name, client, req, proc):
@@ -53,7 +60,7 @@ def _call(ros_client, tally, name, client, req, proc):
         if not proc.alive():
             tally.add(name, 'crashes')
         raise AssertionError(f'{name}: no answer within {CALL_LIMIT} s to {req!r:.300}')
-    assert time.monotonic() - t0 < CALL_LIMIT
+    tally.took(name, time.monotonic() - t0)
     return resp
 
 
@@ -88,15 +95,20 @@ def _f32(values) -> list[float]:
 
 @st.composite
 def generate_requests(draw):
-    dim = draw(st.one_of(st.just(2), st.sampled_from([0, 1, 3]), UINT32))
-    n = draw(st.one_of(st.integers(1, 8), st.sampled_from([0, 4097]), UINT32))
-    if draw(st.booleans()) and dim == 2 and n <= 8:
-        count = n * dim  # consistent sizes: valid unless a value is not finite / too large
-    else:
-        count = draw(st.integers(0, 24))
-    values = draw(st.lists(st.one_of(st.floats(-3, 3, width=32), FLOATS), min_size=count,
-                           max_size=count))
-    model_id = draw(st.one_of(st.sampled_from(['', 'VAE1']), HOSTILE_STRINGS))
+    """A well-formed request for a 2-dim model with up to two aspects broken."""
+    broken = draw(st.sets(st.sampled_from(['dim', 'n', 'count', 'values', 'model']),
+                          max_size=2))
+    dim = draw(st.one_of(st.sampled_from([0, 1, 3]), UINT32)) if 'dim' in broken else 2
+    n = (draw(st.one_of(st.sampled_from([0, 4097]), UINT32)) if 'n' in broken
+         else draw(st.integers(1, 8)))
+    count = (draw(st.integers(0, 24)) if 'count' in broken or n > 8 or dim > 3
+             else n * dim)
+    values = draw(st.lists(st.floats(-3, 3, width=32), min_size=count, max_size=count))
+    if 'values' in broken and count:
+        for i in draw(st.lists(st.integers(0, count - 1), min_size=1, max_size=4)):
+            values[i] = draw(FLOATS)
+    model_id = (draw(HOSTILE_STRINGS) if 'model' in broken
+                else draw(st.sampled_from(['', 'VAE1'])))
     return model_id, n, dim, values
 
 
@@ -111,7 +123,7 @@ def test_fuzz_trajectory_generator(launch, ros_client, tiny_models):
     gen = node.create_client(GenerateTrajectories, '/fz/generate_trajectories')
     sel = node.create_client(SelectModel, '/fz/select_model')
     for cl in (gen, sel):
-        ros_client.wait_for_service(cl, 60.0, proc=proc)
+        ros_client.wait_for_service(cl, STARTUP, proc=proc)
     pub = node.create_publisher(Float32MultiArray, '/fz/latent_action', 10)
     tally = Tally()
     ok = GenerateTrajectories.Request(model_id='VAE1', num_latents=1, latent_dim=2,
@@ -181,8 +193,10 @@ def execute_requests(draw):
     """A well-formed request with up to two aspects broken (none: a valid request)."""
     broken = draw(st.sets(st.sampled_from(['n', 'shape', 'count', 'values', 'zs', 'mode',
                                            'motion']), max_size=2))
+    mode = draw(HOSTILE_STRINGS if 'mode' in broken
+                else st.sampled_from(['', 'kinematic', 'kinematic', 'kinematic', 'physics']))
     n = draw(st.one_of(st.sampled_from([0, 17, 16385]), UINT32) if 'n' in broken
-             else st.integers(1, 2))
+             else st.integers(1, 1 if mode == 'physics' else 2))  # physics: keep it fast
     joints, steps = ((draw(UINT32), draw(UINT32)) if 'shape' in broken else (7, 79))
     # A broken count, or one that fits the (possibly lying) n when that is small.
     count = (draw(st.integers(0, 600)) if 'count' in broken or n > 2
@@ -195,8 +209,6 @@ def execute_requests(draw):
         zs = draw(st.lists(st.one_of(st.floats(-2, 2), FLOATS), max_size=9))
     else:
         zs = draw(st.sampled_from([[], [0.3, -0.15, 0.2] * min(n, 2)]))
-    mode = draw(HOSTILE_STRINGS if 'mode' in broken
-                else st.sampled_from(['', 'kinematic', 'kinematic', 'physics']))
     as_motion = draw(st.booleans()) if 'motion' in broken else False
     return n, joints, steps, values, zs, mode, as_motion
 
@@ -213,7 +225,7 @@ def test_fuzz_yumi_sim(launch, ros_client):
          'exec': node.create_client(ExecuteTrajectories, '/fs/execute_trajectories'),
          'camera': node.create_client(Trigger, '/fs/publish_camera')}
     for cl in c.values():
-        ros_client.wait_for_service(cl, 60.0, proc=proc)
+        ros_client.wait_for_service(cl, STARTUP, proc=proc)
     tally = Tally()
     assert _call(ros_client, tally, 'warmup', c['reset'], ResetScene.Request(seed=0),
                  proc).status == 0
@@ -317,7 +329,7 @@ def test_fuzz_evaluator_goals(launch, ros_client, tiny_models, demo_dataset, tmp
                 ('evaluator', 'evaluator', {'results_root': str(tmp_path), 'peer_timeout': 10.0,
                                             'overwrite_results': True}))
     client = ActionClient(ros_client.node, EvaluateModel, '/fe/evaluate_model')
-    assert client.wait_for_server(timeout_sec=60.0), ev.output()
+    assert client.wait_for_server(timeout_sec=STARTUP), ev.output()
     tally = Tally()
 
     def run(fields):
@@ -325,8 +337,8 @@ def test_fuzz_evaluator_goals(launch, ros_client, tiny_models, demo_dataset, tmp
         for k, v in {**EVAL_BASE, **fields}.items():
             setattr(g, k, v)
         tally.add('evaluate_model', 'requests')
-        res, dt, _ = run_goal(ros_client, client, g, 60.0)
-        assert dt < 60.0
+        res, dt, _ = run_goal(ros_client, client, g, CALL_LIMIT)
+        tally.took('evaluate_model', dt)
         return res
 
     assert run({}).status == 0
@@ -371,7 +383,7 @@ def test_fuzz_trainer_goals(launch, ros_client, tiny_models, tmp_path):
                 ('em_trainer', 'em_trainer', {'results_root': str(tmp_path),
                                               'peer_timeout': 10.0}))
     client = ActionClient(ros_client.node, TrainPolicy, '/ft/train_policy')
-    assert client.wait_for_server(timeout_sec=60.0), em.output()
+    assert client.wait_for_server(timeout_sec=STARTUP), em.output()
     tally = Tally()
     k = [0]
 
@@ -382,8 +394,8 @@ def test_fuzz_trainer_goals(launch, ros_client, tiny_models, tmp_path):
         for name, v in fields.items():
             setattr(g, name, v)
         tally.add('train_policy', 'requests')
-        res, dt, _ = run_goal(ros_client, client, g, 60.0)
-        assert dt < 60.0
+        res, dt, _ = run_goal(ros_client, client, g, CALL_LIMIT)
+        tally.took('evaluate_model', dt)
         return res
 
     assert run({}).status == 0

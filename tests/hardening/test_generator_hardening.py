@@ -7,7 +7,7 @@ from __future__ import annotations
 import json
 import shutil
 
-from hardening_tools import copy_models, rss_mb
+from hardening_tools import STARTUP, copy_models, rss_mb
 import numpy as np
 import pytest
 
@@ -29,7 +29,7 @@ def gen(launch, ros_client, models):
     c = {'gen': node.create_client(GenerateTrajectories, '/h/generate_trajectories'),
          'sel': node.create_client(SelectModel, '/h/select_model')}
     for cl in c.values():
-        ros_client.wait_for_service(cl, 60.0, proc=proc)
+        ros_client.wait_for_service(cl, STARTUP, proc=proc)
     return proc, c
 
 

@@ -6,7 +6,7 @@ from __future__ import annotations
 import json
 import time
 
-from hardening_tools import run_goal
+from hardening_tools import STARTUP, run_goal
 
 
 def _wait_feedback(ros_client, client, goal, pred, timeout=120.0):
@@ -33,7 +33,7 @@ def test_kill9_sim_then_trainer_mid_run(launch, ros_client, tiny_models, tmp_pat
     params = {'peer_timeout': 5.0, 'results_root': str(tmp_path)}
     em = launch('em_trainer', 'em_trainer', params=params, namespace='/k')
     client = ActionClient(ros_client.node, TrainPolicy, '/k/train_policy')
-    assert client.wait_for_server(timeout_sec=60.0), em.output()
+    assert client.wait_for_server(timeout_sec=STARTUP), em.output()
     goal = TrainPolicy.Goal(method='latent', model_id='VAE1', seed=3, iterations=6,
                             batch_size=4, reward_target=0.1, output_dir='run')
 
@@ -53,7 +53,7 @@ def test_kill9_sim_then_trainer_mid_run(launch, ros_client, tiny_models, tmp_pat
     assert len(rows) >= 3
     em2 = launch('em_trainer', 'em_trainer', params=params, namespace='/k')
     client2 = ActionClient(ros_client.node, TrainPolicy, '/k/train_policy')
-    assert client2.wait_for_server(timeout_sec=60.0), em2.output()
+    assert client2.wait_for_server(timeout_sec=STARTUP), em2.output()
     res, _, _ = run_goal(ros_client, client2, goal, 180.0)
     assert res.status == 0 and len(res.mean_rewards) == 6, res.message
     assert list(res.mean_rewards[:len(rows)]) == [r['mean_reward'] for r in rows]
@@ -74,7 +74,7 @@ def test_kill9_generator_then_evaluator_mid_goal(launch, ros_client, tiny_models
     params = {'peer_timeout': 5.0, 'results_root': str(tmp_path)}
     ev = launch('evaluator', 'evaluator', params=params, namespace='/k2')
     client = ActionClient(ros_client.node, EvaluateModel, '/k2/evaluate_model')
-    assert client.wait_for_server(timeout_sec=60.0), ev.output()
+    assert client.wait_for_server(timeout_sec=STARTUP), ev.output()
     goal = EvaluateModel.Goal(model_id='VAE1', dataset_path=str(demo_dataset), seed=1,
                               measures=['precision_recall'], pr_samples=6000,
                               output_dir='metrics')
@@ -93,7 +93,7 @@ def test_kill9_generator_then_evaluator_mid_goal(launch, ros_client, tiny_models
     assert not (tmp_path / 'metrics' / 'VAE1.json').exists()
     ev2 = launch('evaluator', 'evaluator', params=params, namespace='/k2')
     client2 = ActionClient(ros_client.node, EvaluateModel, '/k2/evaluate_model')
-    assert client2.wait_for_server(timeout_sec=60.0), ev2.output()
+    assert client2.wait_for_server(timeout_sec=STARTUP), ev2.output()
     goal.pr_samples = 200
     res, _, _ = run_goal(ros_client, client2, goal, 120.0)
     assert res.status == 0, res.message

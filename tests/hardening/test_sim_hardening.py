@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import time
 
-from hardening_tools import set_parameter
+from hardening_tools import STARTUP, set_parameter
 import numpy as np
 import pytest
 
@@ -22,7 +22,7 @@ def sim(launch, ros_client):
          'resets': node.create_client(ResetScenes, '/hs/reset_scenes'),
          'exec': node.create_client(ExecuteTrajectories, '/hs/execute_trajectories')}
     for cl in c.values():
-        ros_client.wait_for_service(cl, 60.0, proc=proc)
+        ros_client.wait_for_service(cl, STARTUP, proc=proc)
     return proc, c
 
 

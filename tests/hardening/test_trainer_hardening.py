@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import math
 
-from hardening_tools import run_goal
+from hardening_tools import STARTUP, run_goal
 import pytest
 
 
@@ -25,7 +25,7 @@ def tgraph(launch, ros_client, tiny_models, tmp_path):
                      namespace='/ht'),
     }
     client = ActionClient(ros_client.node, TrainPolicy, '/ht/train_policy')
-    assert client.wait_for_server(timeout_sec=60.0), procs['em'].output()
+    assert client.wait_for_server(timeout_sec=STARTUP), procs['em'].output()
     return procs, client, root
 
 

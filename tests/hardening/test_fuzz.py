@@ -372,6 +372,7 @@ TRAIN_FIELDS = {
     'seed': UINT32, 'iterations': st.one_of(st.integers(0, 2), UINT32),
     'batch_size': st.one_of(st.integers(0, 5), UINT32), 'reward_target': FLOATS,
     'output_dir': HOSTILE_STRINGS,
+    'em_config': st.one_of(st.sampled_from(['', 'tuned']), HOSTILE_STRINGS),
 }
 
 

@@ -52,8 +52,9 @@ BAD_SETTINGS = [
     {'l3_anchors': 10000, 'l3_points': 30},
     {'permutations': 1000, 'samples_per_intervention': 400},
 ]
+# (pr_k = BIG is refused earlier by the settings' own pr_samples > pr_k rule, with its reason)
 LIMITED = ('permutations', 'num_interventions', 'l3_points', 'l3_anchors',
-           'samples_per_intervention', 'resamples', 'pr_samples', 'pr_k')
+           'samples_per_intervention', 'resamples', 'pr_samples')
 
 
 def test_defects_5_7_9_bad_settings_are_invalid_fast(egraph, ros_client, demo_dataset):

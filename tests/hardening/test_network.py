@@ -58,10 +58,13 @@ def test_dds_receive_sockets_are_on_loopback_only(launch, ros_domain_id, tiny_mo
     lo, hi = (int(v) for v in Path('/proc/sys/net/ipv4/ip_local_port_range').read_text().split())
     rtps = range(PORT_BASE + DOMAIN_GAIN * ros_domain_id,
                  PORT_BASE + DOMAIN_GAIN * (ros_domain_id + 1))
-    time.sleep(8.0)  # participants created and discovery under way
     problems = []
     for name, proc in procs.items():
-        assert proc.alive(), proc.output()[-2000:]
+        end = time.monotonic() + 180.0  # a node may take long to come up on a loaded machine
+        while time.monotonic() < end and not any(p in rtps for _, p in udp_sockets(proc.pid)):
+            assert proc.alive(), proc.output()[-2000:]
+            time.sleep(1.0)
+        time.sleep(2.0)  # its send sockets follow the participant
         socks = udp_sockets(proc.pid)
         print(f'UDP {name} (pid {proc.pid}): {sorted(socks)}')
         assert any(port in rtps for _, port in socks), f'{name}: no RTPS receive socket'

@@ -134,6 +134,8 @@ def confined_model_dir(key: str, models_dir: str | os.PathLike) -> Path:
     """
     if not isinstance(key, str) or not key or '\x00' in key:
         raise ModelPathError(f'model {key!r}: not a model id or folder')
+    if any(len(part.encode()) > 255 for part in Path(key).parts):  # NAME_MAX
+        raise ModelPathError(f'model {key[:80]!r}...: a name over 255 bytes')
     base = Path(os.path.realpath(models_dir))
     try:
         folder = Path(os.path.realpath(base / key))

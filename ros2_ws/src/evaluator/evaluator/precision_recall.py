@@ -188,7 +188,10 @@ class _TorchBlocks(_NumpyBlocks):
 class _Problem:
     """Both sets prepared on one common centre and scale, with the bound's coefficient."""
 
-    def __init__(self, sets: list[np.ndarray], device: str | None) -> None:
+    def __init__(self, sets: list[np.ndarray], device: str | None,
+                 check_cancel: Callable[[], None] | None = None) -> None:
+        # called between distance blocks; it raises to abandon the computation (node cancel)
+        self.check_cancel = check_cancel or (lambda: None)
         d = sets[0].shape[1]
         mu = sum(s.sum(axis=0, dtype=np.float64) for s in sets) / sum(len(s) for s in sets)
         big = max(float(np.max(np.maximum(np.abs(s.max(axis=0) - mu), np.abs(s.min(axis=0) - mu))))
@@ -283,6 +286,7 @@ def _radius_candidates(p: _Problem, a: int, k: int, row_batch: int, col_batch: i
     for r0 in range(0, n, row_batch):
         r1 = min(n, r0 + row_batch)
         for c0 in range(r0, n, col_batch):
+            p.check_cancel()
             c1 = min(n, c0 + col_batch)
             d = ops.block(a, r0, r1, a, c0, c1)
             lo, hi = max(r0, c0), min(r1, c1)
@@ -333,6 +337,7 @@ def _cross_membership(p: _Problem, rad_g: _Radii, rad_r: _Radii, row_batch: int,
     for r0 in range(0, len(g), row_batch):
         r1 = min(len(g), r0 + row_batch)
         for c0 in range(0, len(r), col_batch):
+            p.check_cancel()
             c1 = min(len(r), c0 + col_batch)
             d = ops.block(1, r0, r1, 0, c0, c1)
             for per_row, inside, rad, opened in ((False, g_in, rad_r, open_g),
@@ -373,9 +378,10 @@ def _validate(real: np.ndarray, generated: np.ndarray, k: int, row_batch: int,
 
 
 def _precision_recall(real: np.ndarray, generated: np.ndarray, k: int, row_batch: int,
-                      col_batch: int, device: str | None) -> tuple[float, float]:
+                      col_batch: int, device: str | None,
+                      check_cancel: Callable[[], None] | None = None) -> tuple[float, float]:
     xr, xg = _validate(real, generated, k, row_batch, col_batch)
-    p = _Problem([xr, xg], device)
+    p = _Problem([xr, xg], device, check_cancel)
     if p.fallback:
         return precision_recall_reference(xr, xg, k)
     rad_r = _radius_candidates(p, 0, k, row_batch, col_batch)
@@ -397,13 +403,15 @@ def manifold_radii(samples: np.ndarray, k: int = 3, row_batch: int = 1024,
 
 
 def precision_recall(real: np.ndarray, generated: np.ndarray, k: int = 3,
-                     row_batch: int = 1024, col_batch: int = 8192) -> tuple[float, float]:
+                     row_batch: int = 1024, col_batch: int = 8192,
+                     check_cancel: Callable[[], None] | None = None) -> tuple[float, float]:
     """(precision, recall) of ``generated`` against ``real`` (Kynkaanniemi et al. 2019).
 
     real (N_r, ...), generated (N_g, ...): flattened per sample; both need more than k samples.
     Equal to ``precision_recall_reference`` (float32 GEMM blocks, float64 re-check near radii).
+    ``check_cancel()`` is called between distance blocks; it raises to abandon the computation.
     """
-    return _precision_recall(real, generated, k, row_batch, col_batch, None)
+    return _precision_recall(real, generated, k, row_batch, col_batch, None, check_cancel)
 
 
 def precision_recall_device(real: np.ndarray, generated: np.ndarray, k: int = 3,

@@ -253,10 +253,17 @@ class Campaign:
                   params_file=share_file('yumi_sim_bridge', 'config/yumi_sim.yaml'))
             g.add('trajectory_generator', 'generative_models', 'trajectory_generator',
                   {'models_dir': str(self.models_dir.resolve()), 'device': self.device})
-            g.add('evaluator', 'evaluator', 'evaluator', {})
-            g.add('em_trainer', 'em_trainer', 'em_trainer', {'device': self.device})
+            g.add('evaluator', 'evaluator', 'evaluator',
+                  {**self.results_params(), 'overwrite_results': True})
+            g.add('em_trainer', 'em_trainer', 'em_trainer',
+                  {'device': self.device, **self.results_params()})
             self._graph = g
         return self._graph
+
+    def results_params(self) -> dict:
+        """The evaluator and trainers write only inside the campaign folder (the evaluator may
+        replace a result: the campaign itself decides what to redo on resume)."""
+        return {'results_root': str(self.folder.resolve())}
 
     def policy_workers(self) -> list[str]:
         """Sub-namespaces of the policy workers ('' = the main graph's trainer): ``--jobs``
@@ -273,8 +280,8 @@ class Campaign:
             g.add(f'trajectory_generator_{ns}', 'generative_models', 'trajectory_generator',
                   {'models_dir': str(self.models_dir.resolve()), 'device': self.device},
                   sub_namespace=ns)
-            g.add(f'em_trainer_{ns}', 'em_trainer', 'em_trainer', {'device': self.device},
-                  sub_namespace=ns)
+            g.add(f'em_trainer_{ns}', 'em_trainer', 'em_trainer',
+                  {'device': self.device, **self.results_params()}, sub_namespace=ns)
             workers.append(ns)
         return workers
 

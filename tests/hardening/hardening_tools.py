@@ -47,10 +47,25 @@ def copy_models(src: Path, dst: Path) -> Path:
     return dst
 
 
-def run_goal(ros_client, client, goal, timeout: float = 60.0, cancel_after_s: float | None = None):
-    """(result, seconds from sending to result, seconds from cancel to result or None)."""
+def send_until_answered(ros_client, client, goal, timeout: float = STARTUP):
+    """The goal handle of a server that was just restarted after a kill -9.  The dead
+    server's discovery entry lingers for its lease, so wait_for_server succeeds at once and a
+    goal sent before the new server is matched is lost: resend until one is answered."""
+    end = time.monotonic() + timeout
+    while True:
+        fut = client.send_goal_async(goal)
+        if ros_client.spin_until(fut.done, 5.0):
+            return fut.result()
+        assert time.monotonic() < end, f'no goal answered in {timeout} s'
+
+
+def run_goal(ros_client, client, goal, timeout: float = 60.0, cancel_after_s: float | None = None,
+             restarted: bool = False):
+    """(result, seconds from sending to result, seconds from cancel to result or None).
+    ``restarted``: the server was just restarted (see ``send_until_answered``)."""
     t0 = time.monotonic()
-    handle = ros_client.wait_future(client.send_goal_async(goal), 30.0)
+    handle = (send_until_answered(ros_client, client, goal) if restarted else
+              ros_client.wait_future(client.send_goal_async(goal), 30.0))
     assert handle.accepted
     cancel_dt = None
     fut = handle.get_result_async()

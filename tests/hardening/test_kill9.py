@@ -20,6 +20,20 @@ def _wait_feedback(ros_client, client, goal, pred, timeout=120.0):
     return handle, fut
 
 
+def _until_answered(ros_client, client, request, proc, timeout=STARTUP):
+    """Call a restarted node's service until it answers.  Right after a kill -9 the dead
+    server's discovery entry lingers (its lease), so the service looks available at once and a
+    request sent before the new server is matched is lost: a real caller retries, so does this."""
+    ros_client.wait_for_service(client, timeout, proc)
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        try:
+            return ros_client.call(client, request, 5.0)
+        except TimeoutError:
+            assert proc.alive(), proc.output()
+    raise AssertionError(f'{client.srv_name} never answered:\n{proc.output()[-2000:]}')
+
+
 def test_kill9_sim_then_trainer_mid_run(launch, ros_client, tiny_models, tmp_path):
     """Simulator killed mid-run: the trainer answers PEER_UNAVAILABLE within its peer_timeout;
     trainer killed mid-run: restarted, it resumes from its last checkpoint, logs where, and
@@ -44,7 +58,11 @@ def test_kill9_sim_then_trainer_mid_run(launch, ros_client, tiny_models, tmp_pat
     assert res.status == TrainPolicy.Result.STATUS_PEER_UNAVAILABLE, res.message
     assert time.monotonic() - t0 < 5.0 + 10.0, 'no error within the peer timeout'
     assert em.alive()
-    launch('yumi_sim_bridge', 'yumi_sim', namespace='/k')
+    sim2 = launch('yumi_sim_bridge', 'yumi_sim', namespace='/k')
+    from latent_policy_msgs.srv import ResetScene
+    reset = ros_client.node.create_client(ResetScene, '/k/reset_scene')
+    assert _until_answered(ros_client, reset, ResetScene.Request(seed=1), sim2).status == 0
+    time.sleep(2.0)  # the trainer matches the new simulator too
 
     _, fut = _wait_feedback(ros_client, client, goal, lambda f: f.iteration >= 3)
     em.kill()
@@ -54,7 +72,7 @@ def test_kill9_sim_then_trainer_mid_run(launch, ros_client, tiny_models, tmp_pat
     em2 = launch('em_trainer', 'em_trainer', params=params, namespace='/k')
     client2 = ActionClient(ros_client.node, TrainPolicy, '/k/train_policy')
     assert client2.wait_for_server(timeout_sec=STARTUP), em2.output()
-    res, _, _ = run_goal(ros_client, client2, goal, 180.0)
+    res, _, _ = run_goal(ros_client, client2, goal, 180.0, restarted=True)
     assert res.status == 0 and len(res.mean_rewards) == 6, res.message
     assert list(res.mean_rewards[:len(rows)]) == [r['mean_reward'] for r in rows]
     assert 'resuming' in em2.output() and 'iterations done' in em2.output()
@@ -76,7 +94,7 @@ def test_kill9_generator_then_evaluator_mid_goal(launch, ros_client, tiny_models
     client = ActionClient(ros_client.node, EvaluateModel, '/k2/evaluate_model')
     assert client.wait_for_server(timeout_sec=STARTUP), ev.output()
     goal = EvaluateModel.Goal(model_id='VAE1', dataset_path=str(demo_dataset), seed=1,
-                              measures=['precision_recall'], pr_samples=6000,
+                              measures=['precision_recall'], pr_samples=40000,
                               output_dir='metrics')
 
     _, fut = _wait_feedback(ros_client, client, goal, lambda f: 0.2 < f.progress < 0.8)
@@ -86,7 +104,13 @@ def test_kill9_generator_then_evaluator_mid_goal(launch, ros_client, tiny_models
     assert res.status == EvaluateModel.Result.STATUS_PEER_UNAVAILABLE, res.message
     assert time.monotonic() - t0 < 5.0 + 10.0
     assert ev.alive()
-    launch('generative_models', 'trajectory_generator', params=gen_params, namespace='/k2')
+    gen2 = launch('generative_models', 'trajectory_generator', params=gen_params,
+                  namespace='/k2')
+    from latent_policy_msgs.srv import SelectModel
+    select = ros_client.node.create_client(SelectModel, '/k2/select_model')
+    assert _until_answered(ros_client, select, SelectModel.Request(model_id='VAE1'),
+                           gen2).status == 0
+    time.sleep(2.0)  # the evaluator matches the new generator too
 
     _, fut = _wait_feedback(ros_client, client, goal, lambda f: f.progress > 0.2)
     ev.kill()
@@ -95,6 +119,6 @@ def test_kill9_generator_then_evaluator_mid_goal(launch, ros_client, tiny_models
     client2 = ActionClient(ros_client.node, EvaluateModel, '/k2/evaluate_model')
     assert client2.wait_for_server(timeout_sec=STARTUP), ev2.output()
     goal.pr_samples = 200
-    res, _, _ = run_goal(ros_client, client2, goal, 120.0)
+    res, _, _ = run_goal(ros_client, client2, goal, 120.0, restarted=True)
     assert res.status == 0, res.message
     assert (tmp_path / 'metrics' / 'VAE1.json').is_file()

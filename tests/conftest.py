@@ -17,7 +17,7 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / 'tests'))
 
-from lp_testing import NodeProcess, RosClient, domain_id_for_test  # noqa: E402
+from lp_testing import NodeProcess, RosClient, claim_domain_for_test  # noqa: E402
 
 # Never let any process of the suite send traffic beyond loopback.
 os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
@@ -26,9 +26,11 @@ _counter = itertools.count()
 
 
 @pytest.fixture
-def ros_domain_id() -> int:
-    """A ROS_DOMAIN_ID no other test of this run uses."""
-    return domain_id_for_test(next(_counter))
+def ros_domain_id():
+    """A ROS_DOMAIN_ID no other test (of this run or a concurrent one) uses."""
+    claim = claim_domain_for_test(next(_counter))
+    yield claim.domain_id
+    claim.release()
 
 
 @pytest.fixture

@@ -15,9 +15,21 @@ executable_path = processes.executable_path
 ROOT = Path(__file__).resolve().parents[1]
 
 
+_CLAIMS: list = []  # claims held for the life of this process (module-scoped graphs)
+
+
+def claim_domain_for_test(index: int):
+    """A domain id no concurrent graph on this host uses (latent_policy_common.domains: an
+    flock per id, so two pytest processes, or a test beside a campaign, never share one);
+    ``.domain_id``, ``.release()``."""
+    from latent_policy_common.domains import claim_domain_id
+    return claim_domain_id(1 + (os.getpid() * 7 + index) % 200)
+
+
 def domain_id_for_test(index: int) -> int:
-    """Distinct domain ids per test (and per concurrent pytest process): 1..200."""
-    return 1 + (os.getpid() * 7 + index) % 200
+    """``claim_domain_for_test`` held until this process ends."""
+    _CLAIMS.append(claim_domain_for_test(index))
+    return _CLAIMS[-1].domain_id
 
 
 class RosClient:

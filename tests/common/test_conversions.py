@@ -72,3 +72,17 @@ def test_dataset_round_trip_refuses_overwrite_and_detects_corruption(tmp_path):
     np.save(path / 'trajectories.npy', arr)
     with pytest.raises(ValueError, match='sha256'):
         load_dataset(path)
+
+
+def test_camera_info_and_pose_round_trip():
+    from yumi_sim_bridge.simulator import CAMERA_EYE, CAMERA_TARGET, camera_pose
+    info = {'frame_id': 'camera', 'width': 64, 'height': 48, 'distortion_model': 'plumb_bob',
+            'd': [0.0] * 5, 'k': list(np.arange(9.0)), 'r': list(np.eye(3).ravel()),
+            'p': list(np.arange(12.0))}
+    msg = cv.camera_info_msg(info)
+    assert (msg.width, msg.height, msg.header.frame_id) == (64, 48, 'camera')
+    assert cv.camera_info_from_msg(msg) == info
+    pos, quat = camera_pose(CAMERA_EYE, CAMERA_TARGET)
+    p, q = cv.pose_to_arrays(cv.pose_msg(pos, quat))
+    np.testing.assert_array_equal(p, pos)
+    np.testing.assert_array_equal(q, quat)

@@ -65,6 +65,9 @@ def test_node_curve_equals_core_and_episodes_are_published(graph, ros_client, ti
     assert res.status == 0, res.message
     assert len(res.mean_rewards) == 3 and list(res.episodes) == [8, 16, 24]
     assert [f.iteration for f in feedback] == [1, 2, 3]
+    # the core's per-iteration log line reaches the node's log (run_node forwards it)
+    log = procs['em'].output()
+    assert sum(f'episodes {n}, mean reward' in log for n in (8, 16, 24)) == 3, log[-2000:]
 
     model = load_model(tiny_models / 'VAE1')
     cfg = make_config('latent', 4, 3, 8, 0.05, model.latent_dim, model.prior)

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from evaluator import metrics as M
-from evaluator.evaluator_node import msg_to_record
+from evaluator.ros_conversions import msg_to_record
 
 SMALL = dict(seed=3, samples_per_intervention=30, resamples=1, permutations=50,
              l3_anchors=3, l3_points=40, l3_train=28, pr_samples=100)

@@ -38,7 +38,8 @@ def test_bundle_acts_as_the_trainer_and_detects_tampering(tiny_policy, tmp_path)
     out = export_bundle(run, tmp_path / 'b', models, 'VAE1')
     spec = json.loads((out / 'bundle.json').read_text())
     assert spec['model_id'] == 'VAE1' and spec['source']['iteration'] == 2
-    assert set(spec['files']) == {'policy.pt', 'generator/weights.pt', 'generator/spec.json'}
+    assert set(spec['files']) == {'policy.pt', 'models/VAE1/weights.pt',
+                                 'models/VAE1/spec.json'}
     with pytest.raises(BundleError, match='exists'):
         export_bundle(run, out, models, 'VAE1')
     with pytest.raises(BundleError, match='no checkpoint after iteration 7'):

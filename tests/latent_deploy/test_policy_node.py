@@ -38,7 +38,7 @@ def test_lifecycle_diagnostics_and_bad_inputs(launch, ros_client, tiny_policy, t
     off = {'autostart': False}
     procs = [launch('yumi_sim_bridge', 'yumi_sim', params=off, namespace=NS),
              launch('generative_models', 'trajectory_generator', namespace=NS, params={
-                 **off, 'models_dir': str(bundle), 'model': str(bundle / 'generator')}),
+                 **off, 'models_dir': str(bundle / 'models'), 'model': 'VAE1'}),
              launch('latent_deploy', 'visuomotor_policy', namespace=NS, params={
                  **off, 'bundle': str(bundle), 'pick_timeout': 20.0})]
     diags, outcomes = [], []

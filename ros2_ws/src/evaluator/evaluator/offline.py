@@ -16,7 +16,7 @@ import json
 import sys
 
 from evaluator import metrics as M
-from evaluator.evaluator_node import msg_to_record
+from evaluator.ros_conversions import msg_to_record
 from latent_policy_common.bags import read_bag
 from latent_policy_common.files import write_json
 

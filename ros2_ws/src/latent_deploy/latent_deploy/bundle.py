@@ -6,8 +6,9 @@ A bundle folder holds
 
 * ``policy.pt``   -- ``{'pi': state_dict}`` of pi_theta(alpha | s) (policies.ImagePolicy)
                      from one checkpoint of an EM run (torch.load(weights_only=True));
-* ``generator/``  -- the generative model g(alpha) as a registry model folder (``weights.pt`` +
-                     ``spec.json``), which trajectory_generator serves as it is;
+* ``models/<model_id>/`` -- the generative model g(alpha) as a registry of one model folder
+                     (``weights.pt`` + ``spec.json``), which trajectory_generator serves as it
+                     is (models_dir = ``models/``; a model is served under its folder's name);
 * ``bundle.json`` -- the spec: model id, family, latent size N_alpha, prior and the resolved
                      squash u -> alpha, the policy input (image_size, observation size), the
                      run's EMConfig, the source run and iteration, package versions, and the
@@ -33,10 +34,12 @@ from typing import Any, Optional
 
 import numpy as np
 
-BUNDLE_FORMAT = 'latent_policy_bundle/1'
+BUNDLE_FORMAT = 'latent_policy_bundle/2'
 SPEC_FILE = 'bundle.json'
 POLICY_FILE = 'policy.pt'
-GENERATOR_DIR = 'generator'
+# The generator is a registry of one model: models/<model_id>/ (the generator node serves a
+# model only under its folder's name, so a bundle cannot pass one model off as another).
+MODELS_DIR = 'models'
 # Policy input: the trainer's scenes are rendered by YumiSim at its default size (the CLI and
 # the campaign's yumi_sim both use it); images of another aspect ratio would distort the scene.
 ASPECT_TOLERANCE = 0.02
@@ -115,9 +118,10 @@ def export_bundle(run_dir: str | os.PathLike, output: str | os.PathLike,
     tmp = Path(tempfile.mkdtemp(prefix=f'.{output.name}.', dir=output.parent))
     try:
         torch.save({'pi': state['pi']}, tmp / POLICY_FILE)
-        (tmp / GENERATOR_DIR).mkdir()
+        gdir = tmp / MODELS_DIR / gspec['model_id']
+        gdir.mkdir(parents=True)
         for name in (gspec.get('weights_file', 'weights.pt'), MODEL_SPEC):
-            shutil.copy2(model_dir / name, tmp / GENERATOR_DIR / name)
+            shutil.copy2(model_dir / name, gdir / name)
         files = sorted(p for p in tmp.rglob('*') if p.is_file())
         spec = {
             'format': BUNDLE_FORMAT,
@@ -196,8 +200,13 @@ class PolicyBundle:
         return int(self.spec['latent_dim'])
 
     @property
+    def models_dir(self) -> Path:
+        """The bundle's model registry (the generator node's ``models_dir``)."""
+        return self.path / MODELS_DIR
+
+    @property
     def generator_dir(self) -> Path:
-        return self.path / GENERATOR_DIR
+        return self.models_dir / self.model_id
 
     def generator(self):
         """The bundle's generative model (loaded on first use)."""

@@ -243,8 +243,8 @@ def parse_args(argv):
                     help='time limit of one pick (s; default 30, +8 with --realtime)')
     ap.add_argument('--video-trials', type=int, default=3, help='trials in the video (0: none)')
     ap.add_argument('--output', help='output folder (default runs/deploy/<model>_<seed>)')
-    ap.add_argument('--domain-id', type=int, help='ROS_DOMAIN_ID of the graph (default: '
-                    'derived from the output folder, 1..200)')
+    ap.add_argument('--domain-id', type=int, help='ROS_DOMAIN_ID of the graph (default: a '
+                    'free id (latent_policy_common.domains) near a hash of the output folder)')
     ap.add_argument('--no-compare', action='store_true',
                     help='skip the in-process evaluation')
     args = ap.parse_args(argv)
@@ -284,8 +284,11 @@ def main(argv=None) -> int:
         f'{spec["source"]["iteration"]}); {args.trials} trials on held-out scenes of seed '
         f'{seed}, {args.mode} mode, {"sampled" if args.sample else "mean"} actions')
     timeout = args.timeout or (38.0 if args.realtime else 30.0)
-    domain = args.domain_id or int(os.environ.get(
-        'LP_DEPLOY_DOMAIN_ID', 1 + zlib.crc32(str(out.resolve()).encode()) % 200))
+    domain = args.domain_id or int(os.environ.get('LP_DEPLOY_DOMAIN_ID', 0))
+    if not domain:  # a free one near the output folder's hash, held while the graph runs
+        from latent_policy_common.domains import claim_domain_id
+        claim = claim_domain_id(1 + zlib.crc32(str(out.resolve()).encode()) % 200)
+        domain = claim.domain_id
 
     from latent_campaign.graph import Graph
     g = Graph(NAMESPACE, domain, out / 'logs')
@@ -297,8 +300,8 @@ def main(argv=None) -> int:
         g.add('yumi_sim', 'yumi_sim_bridge', 'yumi_sim', {
             **managed, 'execution_mode': args.mode, 'motion_realtime': args.realtime})
         g.add('trajectory_generator', 'generative_models', 'trajectory_generator', {
-            **managed, 'models_dir': str(bundle_dir.resolve()),
-            'model': str(bundle.generator_dir.resolve())})
+            **managed, 'models_dir': str(bundle.models_dir.resolve()),
+            'model': bundle.model_id})
         g.add('visuomotor_policy', 'latent_deploy', 'visuomotor_policy', {
             **managed, 'bundle': str(bundle_dir.resolve()), 'pick_timeout': timeout})
         g.add('bag_recorder', 'latent_campaign', 'bag_recorder', {

@@ -85,6 +85,27 @@ def image_to_msg(img: np.ndarray, stamp=None, frame_id: str = 'camera', msg=None
     return msg
 
 
+def camera_info_msg(info: dict, stamp=None):
+    """The simulator's camera model (``YumiSim.camera_info``: width, height, frame_id,
+    distortion_model, d, k, r, p) -> sensor_msgs/CameraInfo."""
+    from sensor_msgs.msg import CameraInfo
+    msg = CameraInfo()
+    if stamp is not None:
+        msg.header.stamp = stamp
+    msg.header.frame_id = info['frame_id']
+    msg.width, msg.height = int(info['width']), int(info['height'])
+    msg.distortion_model = info['distortion_model']
+    msg.d, msg.k, msg.r, msg.p = (list(map(float, info[f])) for f in ('d', 'k', 'r', 'p'))
+    return msg
+
+
+def camera_info_from_msg(msg) -> dict:
+    """sensor_msgs/CameraInfo -> the dict ``camera_info_msg`` takes."""
+    return {'frame_id': msg.header.frame_id, 'width': int(msg.width),
+            'height': int(msg.height), 'distortion_model': msg.distortion_model,
+            **{f: [float(v) for v in getattr(msg, f)] for f in ('d', 'k', 'r', 'p')}}
+
+
 def msg_to_image(msg) -> np.ndarray:
     """sensor_msgs/Image (rgb8) -> (H, W, 3) uint8."""
     if msg.encoding != 'rgb8':
@@ -98,6 +119,25 @@ def images_from_flat(data, n: int, height: int, width: int) -> np.ndarray:
     if buf.size != n * height * width * 3:
         raise ValueError(f'{buf.size} bytes do not make {n} images of {height}x{width}x3')
     return buf.reshape(n, height, width, 3)
+
+
+def pose_msg(position: Sequence[float], quat_xyzw: Sequence[float], msg=None):
+    """Position (m) and quaternion (x, y, z, w) -> geometry_msgs/Pose (``msg`` filled in
+    place when given, e.g. a response field)."""
+    if msg is None:
+        from geometry_msgs.msg import Pose
+        msg = Pose()
+    msg.position.x, msg.position.y, msg.position.z = (float(v) for v in position)
+    (msg.orientation.x, msg.orientation.y, msg.orientation.z,
+     msg.orientation.w) = (float(v) for v in quat_xyzw)
+    return msg
+
+
+def pose_to_arrays(msg) -> tuple[np.ndarray, np.ndarray]:
+    """geometry_msgs/Pose -> (position (3,), quaternion x, y, z, w (4,))."""
+    o = msg.orientation
+    return (np.array([msg.position.x, msg.position.y, msg.position.z]),
+            np.array([o.x, o.y, o.z, o.w]))
 
 
 def pose2d_to_array(p) -> np.ndarray:

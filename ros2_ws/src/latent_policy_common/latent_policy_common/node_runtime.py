@@ -9,7 +9,8 @@
 - ``live_parameters(node, {name: apply})``: writable parameters applied at run time by on-set
   callbacks that validate first (every other parameter of a node is declared read_only);
 - ``confined_path(path, root, what)``: a request's path resolved and confined to a root folder;
-- ``forward_logging(node, name)``: a core's stdlib logger into the node's log;
+- ``forward_logging(node, name)``: a core's stdlib logger into the node's log (run_node does
+  it for the node's own package and latent_policy_common);
 - ``OneGoalAtATime``: an action server that runs one goal at a time (others are rejected),
   accepts cancels, ends a goal whose callback raised with STATUS_INTERNAL_ERROR and the reason
   (never the silent abort rclpy would report as status 0), and ``finish_goal`` that ends a
@@ -166,6 +167,7 @@ def forward_logging(node: Node, name: str, level: int = logging.INFO) -> None:
     logger.setLevel(level)
     if not any(isinstance(h, _NodeLogHandler) for h in logger.handlers):
         logger.addHandler(_NodeLogHandler(node))
+    logger.propagate = False  # once, in the node log (not again by logging's last resort)
 
 
 def guarded(node: Node, handler: Callable) -> Callable:
@@ -266,6 +268,10 @@ def run_node(factory: Callable[[], Node], args=None, num_threads: int = 4) -> No
     node = None
     try:
         node = factory()
+        # The node's own core (its package's stdlib loggers, e.g. em_trainer's per-iteration
+        # line) and the shared helpers log into the node's log.
+        for name in {type(node).__module__.split('.')[0], 'latent_policy_common'}:
+            forward_logging(node, name)
         executor = MultiThreadedExecutor(num_threads=num_threads)
         executor.add_node(node)
         executor.spin()

@@ -241,12 +241,7 @@ class YumiSimNode(ManagedNode):
         stamp = self.get_clock().now().to_msg()
         info = self.sim.camera_info(w, h)
         self.image_pub.publish(cv.image_to_msg(img, stamp, info['frame_id']))
-        msg = CameraInfo()
-        msg.header.stamp, msg.header.frame_id = stamp, info['frame_id']
-        msg.width, msg.height = info['width'], info['height']
-        msg.distortion_model = info['distortion_model']
-        msg.d, msg.k, msg.r, msg.p = info['d'], info['k'], info['r'], info['p']
-        self.info_pub.publish(msg)
+        self.info_pub.publish(cv.camera_info_msg(info, stamp))
 
     # --- services -------------------------------------------------------------------------
     def on_reset(self, req, resp):
@@ -261,10 +256,7 @@ class YumiSimNode(ManagedNode):
             resp.status, resp.message = R.STATUS_INVALID_REQUEST, str(e)
             return resp
         resp.image = cv.image_to_msg(img, self.get_clock().now().to_msg())
-        p = resp.object_pose
-        p.position.x, p.position.y, p.position.z = (float(v) for v in pos)
-        (p.orientation.x, p.orientation.y, p.orientation.z,
-         p.orientation.w) = (float(v) for v in quat)
+        cv.pose_msg(pos, quat, resp.object_pose)
         resp.task_state = cv.array_to_pose2d(z)
         resp.joint_state = cv.joint_state_msg(self.q)
         if req.publish_image or self.publish_on_reset:

@@ -1,0 +1,68 @@
+"""EvaluationSamples / ModelMetrics <-> the evaluator core's records and results.
+
+The conversion pairs of the evaluator's message family, next to each other (round-trip tested
+in tests/evaluator/test_evaluator_node.py).  ``msg_to_record`` only reads fields, so it works
+on a live message and on one decoded from a bag by rosbags: offline replay
+(``evaluator.offline``) imports this module without rclpy or the generated message classes,
+which the two builders import when called.
+"""
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+
+from evaluator.samples import SampleRecord
+from latent_policy_common import conversions as cv
+
+
+def record_to_msg(rec: SampleRecord, evaluation_id: str, model_id: str, stamp):
+    """SampleRecord -> latent_policy_msgs/EvaluationSamples."""
+    from latent_policy_msgs.msg import EvaluationSamples
+    msg = EvaluationSamples()
+    msg.header.stamp = stamp
+    msg.evaluation_id, msg.model_id, msg.kind = evaluation_id, model_id, rec.kind
+    msg.latent_index, msg.intervention_index = rec.latent_index, rec.intervention_index
+    msg.intervention_value = float(rec.intervention_value)
+    msg.resample_index, msg.batch_index = rec.resample_index, rec.batch_index
+    for name in ('latents', 'end_states', 'trajectories'):
+        arr = getattr(rec, name)
+        if arr is not None:
+            cv.tensor_to_msg(arr, getattr(msg, name))
+    if rec.training_indices is not None:
+        msg.training_indices = np.asarray(rec.training_indices, np.int64).tolist()
+    return msg
+
+
+def msg_to_record(msg) -> SampleRecord:
+    """EvaluationSamples (a live message or one decoded from a bag) -> SampleRecord."""
+    def arr(t):
+        data = np.asarray(t.data, dtype=np.float32)
+        return data.reshape(tuple(int(s) for s in t.shape)) if data.size else None
+    idx = np.asarray(msg.training_indices, dtype=np.int64)
+    return SampleRecord(kind=msg.kind, latent_index=int(msg.latent_index),
+                        intervention_index=int(msg.intervention_index),
+                        intervention_value=float(msg.intervention_value),
+                        resample_index=int(msg.resample_index),
+                        batch_index=int(msg.batch_index),
+                        latents=arr(msg.latents), end_states=arr(msg.end_states),
+                        trajectories=arr(msg.trajectories),
+                        training_indices=idx if idx.size else None)
+
+
+def metrics_msg(result, model_id: str, family: str, stamp):
+    """An EvaluationResult -> latent_policy_msgs/ModelMetrics (NaN for a measure not computed)."""
+    from latent_policy_msgs.msg import ModelMetrics
+    m = ModelMetrics()
+    m.header.stamp = stamp
+    m.model_id, m.family, m.latent_dim = model_id, family, int(result.latent_dim)
+    nan = math.nan
+    m.dip = float(result.dip if result.dip is not None else nan)
+    m.dir = float(result.dir if result.dir is not None else nan)
+    m.l3_mse = float(result.l3_mse if result.l3_mse is not None else nan)
+    m.l3_rmse_x1000 = float(result.l3_rmse_x1000 if result.l3_rmse_x1000 is not None else nan)
+    m.precision = float(result.precision if result.precision is not None else nan)
+    m.recall = float(result.recall if result.recall is not None else nan)
+    m.result_json = json.dumps(result.to_dict(), default=float)
+    return m

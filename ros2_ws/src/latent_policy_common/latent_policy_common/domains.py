@@ -1,0 +1,62 @@
+"""ROS_DOMAIN_IDs that no other graph on this host uses at the same time.
+
+Every graph this project starts (a test's nodes, a campaign, a deployment) runs on a domain of
+its own with LOCALHOST discovery.  A domain derived from a PID or a folder name alone can
+collide with a concurrent graph (two pytest processes, a test beside a campaign): the two graphs
+then discover each other and answer each other's requests.  ``claim_domain_id`` takes an
+exclusive ``flock`` on ``<lock dir>/<id>.lock`` and keeps it until the claim is released (or
+the process ends: the kernel drops the lock), so concurrent claims on one host never share an
+id.  Ids 1..200 (ROS 2 allows 0..232 on Linux; 0 is everyone's default).
+"""
+from __future__ import annotations
+
+import fcntl
+import os
+from pathlib import Path
+import tempfile
+
+FIRST_ID, LAST_ID = 1, 200
+LOCK_DIR = Path(os.environ.get('LP_DOMAIN_LOCK_DIR',
+                               Path(tempfile.gettempdir()) / 'latent_policy_domains'))
+
+
+class DomainClaim:
+    """One claimed domain id; ``release()`` (or process exit) frees it."""
+
+    def __init__(self, domain_id: int, fd: int):
+        self.domain_id, self._fd = domain_id, fd
+
+    def release(self) -> None:
+        if self._fd is not None:
+            os.close(self._fd)  # closing the descriptor drops the flock
+            self._fd = None
+
+    def __enter__(self) -> 'DomainClaim':
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.release()
+
+    def __int__(self) -> int:
+        return self.domain_id
+
+
+def claim_domain_id(start: int | None = None) -> DomainClaim:
+    """The first free id from ``start`` (default: derived from the PID), wrapping around.
+
+    Raises RuntimeError when all 200 are held.
+    """
+    LOCK_DIR.mkdir(parents=True, exist_ok=True)
+    span = LAST_ID - FIRST_ID + 1
+    first = (os.getpid() * 7 if start is None else start - FIRST_ID) % span
+    for k in range(span):
+        domain = FIRST_ID + (first + k) % span
+        fd = os.open(LOCK_DIR / f'{domain}.lock', os.O_CREAT | os.O_RDWR, 0o666)
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            os.close(fd)
+            continue
+        return DomainClaim(domain, fd)
+    raise RuntimeError(f'all ROS domain ids {FIRST_ID}..{LAST_ID} are claimed on this host '
+                       f'(locks in {LOCK_DIR})')

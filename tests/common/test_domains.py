@@ -1,0 +1,35 @@
+"""Domain claims are exclusive across processes on one host and freed when released or when
+the holder dies (latent_policy_common.domains)."""
+from __future__ import annotations
+
+import subprocess
+import sys
+import textwrap
+
+from latent_policy_common import domains
+
+
+def test_claims_are_exclusive_across_processes_and_freed_by_exit(tmp_path, monkeypatch):
+    monkeypatch.setattr(domains, 'LOCK_DIR', tmp_path)
+    holder = subprocess.Popen([sys.executable, '-c', textwrap.dedent(f"""
+        import sys, pathlib
+        from latent_policy_common import domains
+        domains.LOCK_DIR = pathlib.Path({str(tmp_path)!r})
+        c = domains.claim_domain_id(57)
+        print(c.domain_id, flush=True)
+        sys.stdin.read()
+        """)], stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
+    try:
+        assert holder.stdout.readline().strip() == '57'
+        mine = domains.claim_domain_id(57)
+        assert mine.domain_id == 58  # 57 is held by the other process
+        again = domains.claim_domain_id(58)
+        assert again.domain_id == 59  # and a second claim here does not reuse 58
+        mine.release()
+        assert domains.claim_domain_id(58).domain_id == 58  # released: free again
+    finally:
+        holder.stdin.close()
+        holder.wait(10)
+    assert domains.claim_domain_id(57).domain_id == 57  # the holder exited: its lock is gone
+    assert domains.claim_domain_id(200).domain_id == 200
+    assert domains.claim_domain_id(201).domain_id in range(1, 201)  # wraps around

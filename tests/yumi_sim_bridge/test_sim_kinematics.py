@@ -252,3 +252,23 @@ def test_dips_below_the_table_between_checkpoints_are_found(kin):
         only_between = expected & (ck >= z)  # below the table only between checkpoints
         assert only_between.any() and (~expected).any()
         np.testing.assert_array_equal(res.item_status & 2 > 0, expected)
+
+
+def test_float32_segment_weights_bound_the_float64_travel(kin):
+    # The certificate's weights W (float32 |qdot| @ reach DT, inflated by _WEIGHT_REL) must be at
+    # least the float64 travel bound sum_t sum_j reach_j |qdot_t,j DT| of every segment, and only
+    # just: velocities over ten orders of magnitude, zeros and the float32 extremes of a range.
+    rng = np.random.default_rng(31)
+    traj = _random_velocities(700, 0.5, 32) * np.float32(10.0) ** rng.integers(
+        -6, 4, (700, 1, 1)).astype(np.float32)
+    traj[:50] = 0.0
+    traj[50:60] = np.float32(3e4) * np.sign(traj[50:60])
+    q0 = np.asarray(contracts.HOME_POSE, dtype=np.float64)
+    buf = np.empty((contracts.NUM_STEPS, 7, 700))
+    weights = np.empty((kinematics._SEGMENTS.size - 1, 700))
+    kinematics._integrate_chunk(traj, q0, buf, weights, kin.reach)
+    step = np.einsum('bjt,j->tb', np.abs(traj.astype(np.float64)) * contracts.DT, kin.reach)
+    exact = np.stack([step[lo:hi].sum(axis=0) for lo, hi in
+                      zip(kinematics._SEGMENTS[:-1], kinematics._SEGMENTS[1:])])
+    assert np.all(weights >= exact)
+    np.testing.assert_array_less(weights, exact * (1 + 2 * kinematics._WEIGHT_REL) + 1e-300)

@@ -41,6 +41,7 @@ _CERTIFY_EVERY = 4  # steps between TCP-height evaluations of the table check
 _SEGMENTS = np.unique(np.r_[np.arange(0, NUM_PATH_POINTS, _CERTIFY_EVERY), contracts.NUM_STEPS])
 _INTERIOR = np.array([[t if t < hi else 0 for t in range(lo + 1, lo + _CERTIFY_EVERY)]
                       for lo, hi in zip(_SEGMENTS[:-1], _SEGMENTS[1:])])
+_WEIGHT_REL = 1e-5  # relative inflation of the float32 segment weights (their error <= ~1e-6)
 _F32_HEIGHT_TOL = 1e-4  # m: bound on |float32 - float64 TCP height| (tested with a margin)
 _FLIP = np.diag([-1.0, 1.0, -1.0])  # Ry(pi): TCP frame <-> grasp frame
 
@@ -358,13 +359,22 @@ def _integrate_chunk(traj: np.ndarray, q0: np.ndarray, buf: np.ndarray,
     Trajectories that leave the limits are clipped by the reflection map (:func:`_reflect`),
     or step by step where a joint meets both of its limits.  With ``weights`` (K, B), also
     stores there, for each segment k of steps _SEGMENTS[k] <= t < _SEGMENTS[k + 1], the bound
-    sum_t sum_j reach_j |qdot_t,j DT| on how far the TCP can move (_below_table).  Raises
+    sum_t sum_j reach_j |qdot_t,j DT| on how far the TCP can move (_below_table), from one
+    float32 product |qdot| @ (reach DT) inflated by _WEIGHT_REL for its rounding.  Raises
     ValueError on NaN or inf: a non-finite increment makes the unclipped sum at q_79 non-finite.
     """
-    d = _increments(traj, np.zeros_like(q0), buf[:, :, :traj.shape[0]])
+    d = _increments(traj, q0, buf[:, :, :traj.shape[0]])
     if weights is not None:
-        weights[...] = _segment_sums(np.einsum('tjb,j->tb', np.abs(d), reach))
-    d[0] += q0[:, None]
+        # float32 |qdot| @ (reach DT): relative error <= ~1e-6, covered by _WEIGHT_REL
+        b, k = traj.shape[0], _SEGMENTS.size - 1
+        step = np.zeros((b, k * _CERTIFY_EVERY), dtype=np.float32)  # steps past q_79: 0
+        np.matmul((reach * contracts.DT).astype(np.float32), np.abs(traj),
+                  out=step[:, :contracts.NUM_STEPS])
+        step = step.reshape(b, k, _CERTIFY_EVERY)
+        acc = step[:, :, 0].copy()
+        for i in range(1, _CERTIFY_EVERY):
+            acc += step[:, :, i]
+        np.multiply(acc.T, 1.0 + _WEIGHT_REL, out=weights)
     for t in range(1, d.shape[0]):
         np.add(d[t], d[t - 1], out=d[t])
     if not np.all(np.isfinite(d[-1])):

@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pybullet
 import pytest
 
 from latent_policy_common import contracts
@@ -139,3 +140,50 @@ def test_joint_path_ends_at_the_goal(sim, demos):
     assert path.shape == (80, 7)
     end = sim.kinematics.end_states(path[-1:])
     np.testing.assert_allclose(end[0, :2], goals[0, :2], atol=1e-6)
+
+
+def _rendered_one_by_one(sim, seeds, width=None, height=None):
+    out = []
+    for s in seeds:
+        sim.set_task_state(task.sample_task_state(s))
+        out.append(sim.render(width, height))
+    return np.stack(out)
+
+
+@pytest.mark.parametrize('size', [(None, None), (64, 64), (320, 240)])
+def test_reset_batch_images_equal_full_renders(sim, size):
+    # reset_batch composites the object-only layer over the scene rendered without the object:
+    # every pixel must equal TinyRenderer's render of the whole scene, over the whole patch
+    seeds = list(range(500, 560)) if size == (None, None) else list(range(40))
+    images, _ = sim.reset_batch(seeds, True, *size)
+    np.testing.assert_array_equal(images, _rendered_one_by_one(sim, seeds, *size))
+    np.testing.assert_array_equal(sim.task_state, task.sample_task_state(seeds[-1]))
+
+
+def test_reset_batch_composite_respects_occlusion_by_the_arm(demos):
+    # a camera behind and above the arm, so that the gripper at home hides part of the object
+    # in some scenes: the depth test of the composite must keep the arm in front
+    other = YumiSim(camera_eye=(0.05, -0.15, 0.75), camera_target=(0.35, -0.15, 0.0))
+    try:
+        seeds = list(range(80))
+        images, states = other.reset_batch(seeds)
+        np.testing.assert_array_equal(images, _rendered_one_by_one(other, seeds))
+        view, proj = other._matrices(other.width, other.height)
+        other._bc.resetBasePositionAndOrientation(other.object, (0.0, 0.0, -100.0),
+                                                  (0, 0, 0, 1))
+        rest_depth = np.asarray(other._bc.getCameraImage(
+            other.width, other.height, view, proj, shadow=0,
+            renderer=pybullet.ER_TINY_RENDERER)[3], dtype=np.float32).reshape(
+                other.height, other.width)
+        hidden = 0
+        for z in states:
+            _, depth, mask = other._object_layer(z, other.width, other.height, view, proj)
+            hidden += int((mask & (depth >= rest_depth)).sum())
+        assert hidden > 50  # the test exercises occluded object pixels
+        # after a physics episode (the arm moved and came back) the batch still matches
+        traj, goals = demos
+        other.execute(traj[:1], goals[:1], mode='physics')
+        again, _ = other.reset_batch(seeds[:10])
+        np.testing.assert_array_equal(again, images[:10])
+    finally:
+        other.close()

@@ -61,6 +61,8 @@ DEFAULT_WIDTH = 128
 DEFAULT_HEIGHT = 128
 MAX_IMAGE_SIDE = 4096
 
+_OBJECT_AWAY = (0.0, 0.0, -100.0)  # object position outside every view (reset_batch)
+
 PHYSICS_HZ = 240  # pybullet's default time step
 MODES = ('kinematic', 'physics')
 
@@ -168,6 +170,7 @@ class YumiSim:
         self.urdf_path = urdf_model.generated_urdf(urdf_cache)
         self.kinematics = kinematics.ArmKinematics(urdf_model.right_arm_chain(self.urdf_path))
         self._bc = bullet_client.BulletClient(connection_mode=pybullet.DIRECT)
+        self._object_bc = None  # the object-only client of reset_batch (made on first use)
         self._closed = False
         self._build_scene()
         self._task_state: np.ndarray | None = None
@@ -215,6 +218,8 @@ class YumiSim:
         """Disconnect the pybullet client (idempotent)."""
         if not self._closed:
             self._bc.disconnect()
+            if self._object_bc is not None:
+                self._object_bc.disconnect()
             self._closed = True
 
     def __enter__(self) -> YumiSim:
@@ -270,10 +275,47 @@ class YumiSim:
         if not render:
             return None, states
         images = np.empty((states.shape[0], h, w, 3), dtype=np.uint8)
+        if states.shape[0] == 0:
+            return images, states
+        # Only the object differs between the scenes of a batch: the rest (table, arm at home,
+        # left arm parked) is rendered once without the object, and each scene's object once in
+        # a client that holds only the object (_object_layer).  A pixel shows the object where
+        # its depth is below the rest's, as in TinyRenderer's z-buffer: the images equal
+        # render() of each scene (tests/yumi_sim_bridge/test_sim_scene.py), at ~1/10 the cost.
+        self.set_task_state(states[0])
+        self._bc.resetBasePositionAndOrientation(self.object, _OBJECT_AWAY, (0.0, 0.0, 0.0, 1.0))
+        view, proj = self._matrices(w, h)
+        rest = self._bc.getCameraImage(w, h, view, proj, shadow=0,
+                                       renderer=pybullet.ER_TINY_RENDERER,
+                                       flags=pybullet.ER_NO_SEGMENTATION_MASK)
+        rest_rgb = np.asarray(rest[2], dtype=np.uint8).reshape(h, w, 4)[:, :, :3]
+        rest_depth = np.asarray(rest[3], dtype=np.float32).reshape(h, w)
         for i, z in enumerate(states):
-            self.set_task_state(z)
-            images[i] = self.render(w, h)
+            rgb, depth, mask = self._object_layer(z, w, h, view, proj)
+            images[i] = rest_rgb
+            front = mask & (depth < rest_depth)
+            images[i][front] = rgb[front]
+        self.set_task_state(states[-1])
         return images, states
+
+    def _object_layer(self, task_state: np.ndarray, width: int, height: int, view, proj):
+        """RGB, depth and coverage (H, W) of the object alone at ``task_state`` (TinyRenderer,
+        the scene's camera), from a second pybullet client holding only the object."""
+        if self._object_bc is None:
+            bc = bullet_client.BulletClient(connection_mode=pybullet.DIRECT)
+            half = [v / 2.0 for v in task.OBJECT_SIZE]
+            vis = bc.createVisualShape(pybullet.GEOM_BOX, halfExtents=half,
+                                       rgbaColor=OBJECT_RGBA)
+            self._object_bc, self._object_alone = bc, bc.createMultiBody(0.0, -1, vis)
+        bc = self._object_bc
+        pos, quat = task.object_pose(task_state)
+        bc.resetBasePositionAndOrientation(self._object_alone, pos, quat)
+        out = bc.getCameraImage(width, height, view, proj, shadow=0,
+                                renderer=pybullet.ER_TINY_RENDERER)
+        rgb = np.asarray(out[2], dtype=np.uint8).reshape(height, width, 4)[:, :, :3]
+        depth = np.asarray(out[3], dtype=np.float32).reshape(height, width)
+        mask = np.asarray(out[4]).reshape(height, width) == self._object_alone
+        return rgb, depth, mask
 
     def _matrices(self, width: int, height: int) -> tuple[list[float], list[float]]:
         view = self._bc.computeViewMatrix(self.camera_eye, self.camera_target, CAMERA_UP)

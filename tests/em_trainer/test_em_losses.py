@@ -153,3 +153,46 @@ def test_trajectory_action_space_clips_to_velocity_limits():
     v = np.zeros((1, 553), np.float32)
     v[0, 2 * 79 + 5] = 0.25
     assert space.to_trajectories(v)[1][0, 2, 5] == pytest.approx(0.25)
+
+
+class _ScaledPerMinibatch:
+    """The policy as m_step saw it before scaling the buffer once: pi(images[idx]) scales each
+    minibatch (the committed study's code)."""
+
+    def __init__(self, pi):
+        self.pi = pi
+
+    def scale(self, images):
+        return images
+
+    def forward_scaled(self, images):
+        return self.pi(images)
+
+
+def test_m_step_with_the_buffer_scaled_once_is_bit_identical():
+    # m_step scales the whole buffer once (ImagePolicy.scale) and indexes it: the parameters
+    # after it must equal, bit for bit, those of scaling each minibatch (the committed study's
+    # code), and forward == forward_scaled(scale(.)) exactly
+    from em_trainer.em import EMConfig, m_step
+    cfg = EMConfig(batch_size=16, m_epochs=3, m_minibatch=24, m_buffer_size=80)
+    images = torch.randint(0, 256, (80, 64, 64, 3), dtype=torch.uint8,
+                           generator=torch.Generator().manual_seed(3))
+    q_mean = torch.randn(80, 3, generator=torch.Generator().manual_seed(4))
+    q_log_std = torch.full((80, 3), -0.4)
+    params = []
+    for wrap in (lambda pi: pi, _ScaledPerMinibatch):
+        torch.manual_seed(5)
+        pi = ImagePolicy(3, init_log_std=-0.35)
+        opt = torch.optim.Adam(pi.parameters(), lr=3e-3)
+        m_step(wrap(pi), opt, images, q_mean, q_log_std, cfg, torch.Generator().manual_seed(6))
+        params.append([p.detach().clone() for p in pi.parameters()])
+        with torch.no_grad():
+            a, b = pi(images[:7]), pi.forward_scaled(pi.scale(images)[:7])
+        assert all(torch.equal(x, y) for x, y in zip(a, b))
+    assert all(torch.equal(x, y) for x, y in zip(*params))
+    # and the conv input equals, values and strides, that of the study's forward, which
+    # permuted to (N, 3, H, W) before scaling
+    before = images.permute(0, 3, 1, 2).to(torch.float32) / 255.0 - 0.5
+    now = ImagePolicy.scale(images).permute(0, 3, 1, 2)
+    assert torch.equal(before, now) and before.stride() == now.stride()
+    assert not torch.equal(params[0][0], ImagePolicy(3).conv[0].weight)  # it trained

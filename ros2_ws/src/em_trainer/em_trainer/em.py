@@ -377,13 +377,18 @@ def e_step(q: VariationalPolicy, optimizer: torch.optim.Optimizer, z: torch.Tens
 def m_step(pi: ImagePolicy, optimizer: torch.optim.Optimizer, images: torch.Tensor,
            q_mean: torch.Tensor, q_log_std: torch.Tensor, config: EMConfig,
            generator: torch.Generator) -> dict[str, float]:
-    """Update pi_theta by ``config.m_epochs`` minibatch epochs of Adam on eq. (9)."""
+    """Update pi_theta by ``config.m_epochs`` minibatch epochs of Adam on eq. (9).
+
+    The images are scaled once for all epochs (ImagePolicy.scale is elementwise: the same
+    minibatch inputs, bit for bit, as scaling each minibatch).
+    """
     n = images.shape[0]
+    scaled = pi.scale(images)
     total, count = 0.0, 0
     for _ in range(config.m_epochs):
         total, count = 0.0, 0
         for idx in _minibatches(n, config.m_minibatch, generator):
-            pm, ps = pi(images[idx])
+            pm, ps = pi.forward_scaled(scaled[idx])
             loss = m_step_loss(q_mean[idx], q_log_std[idx], pm, ps)
             optimizer.zero_grad()
             loss.backward()

@@ -149,10 +149,19 @@ class ImagePolicy(nn.Module):
 
     def forward(self, images: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """Mean and log std (N, action_dim) for uint8 images (N, H, W, 3)."""
+        return self.forward_scaled(self.scale(images))
+
+    @staticmethod
+    def scale(images: torch.Tensor) -> torch.Tensor:
+        """uint8 images (N, H, W, 3) -> float32 (N, H, W, 3) in [-0.5, 0.5] (the input scaling;
+        elementwise, so scaling a whole buffer once and indexing it equals indexing first)."""
         if images.ndim != 4 or images.shape[-1] != 3:
             raise ValueError(f'images must be (N, H, W, 3); got {tuple(images.shape)}')
-        x = images.permute(0, 3, 1, 2).to(torch.float32) / 255.0 - 0.5
-        f = self.conv(x)
+        return images.to(torch.float32) / 255.0 - 0.5
+
+    def forward_scaled(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """:meth:`forward` for images already scaled by :meth:`scale` (N, H, W, 3)."""
+        f = self.conv(x.permute(0, 3, 1, 2))  # channels-last strides, as the images' layout
         h = torch.cat([self.keypoints(f), F.relu(f).mean(dim=(2, 3))], dim=1)
         return self.head(self.mlp(h))
 

@@ -6,9 +6,11 @@
         requirements) and the naive full-matrix float64 version, with the float32 GEMM floor of
         the same size measured in the same run; the results must be identical to the naive
         ones (prdc uses a strict `<`: its figures are printed, not compared).
-2. em:  one EM iteration of the quick profile's policy stage (batch 48, real simulator,
-        kinematic execution, a VAE generator) split into reset and render, generation,
-        execution, E-step, M-step, value update and the rest.
+2. em:  the quick profile's policy run (25 iterations x 48, real simulator, kinematic
+        execution, a VAE generator) with the code before issue 13's changes (full render per
+        scene, per-minibatch image scaling) and now, back to back: split into reset and render,
+        generation, execution, E-step, M-step, value update and the rest, episodes/s (wall and
+        CPU) and whether the learning curves are bit-identical.
 3. gen: seconds per training epoch on 15750 demonstrations per family for torch threads and
         batch sizes (measurement only: training defaults are not changed), and the projected
         sequential wall time of the paper, study and quick profiles at the profiles' batch
@@ -135,24 +137,59 @@ class _Clock:
         return timed
 
 
-def bench_em(iterations: int, batch: int) -> None:
+def _reference_reset_batch(self, seeds, render=True, width=None, height=None):
+    """YumiSim.reset_batch before the composite: one full TinyRenderer render per scene."""
+    from yumi_sim_bridge import simulator, task
+    w, h = simulator._check_size(width, height, self.width, self.height)
+    states = task.sample_task_states(seeds)
+    if not render:
+        return None, states
+    images = np.empty((states.shape[0], h, w, 3), dtype=np.uint8)
+    for i, z in enumerate(states):
+        self.set_task_state(z)
+        images[i] = self.render(w, h)
+    return images, states
+
+
+class _ScaledPerMinibatch:
+    """An ImagePolicy seen by em.m_step as before the buffer was scaled once: ``scale`` passes
+    the uint8 images through and ``forward_scaled`` is pi(images[idx]), which scales them."""
+
+    def __init__(self, pi) -> None:
+        self.pi = pi
+
+    def scale(self, images):
+        return images
+
+    def forward_scaled(self, images):
+        return self.pi(images)
+
+
+def _em_run(iterations: int, batch: int, reference: bool):
+    """One policy run (fresh sim, model and trainer; seed 0); per-phase seconds, wall, CPU s and
+    the learning curve (every IterationLog field but wall_s)."""
     import torch
 
     from em_trainer import em
     from em_trainer.local_env import LocalEnvironment
     from generative_models.model import TrajectoryModel, build_module
-    from yumi_sim_bridge.simulator import YumiSim
+    from yumi_sim_bridge import simulator
     torch.set_num_threads(1)
     torch.manual_seed(0)
     model = TrajectoryModel(build_module('vae', 3), {'model_id': 'bench_vae', 'family': 'vae',
                                                       'latent_dim': 3, 'scaler': None}, 'cpu')
-    sim = YumiSim()
+    saved_reset = simulator.YumiSim.reset_batch
+    saved = em.e_step, em.m_step, em.value_update
+    if reference:
+        simulator.YumiSim.reset_batch = _reference_reset_batch
+        real = em.m_step
+        em.m_step = lambda pi, *a: real(_ScaledPerMinibatch(pi), *a)
+    sim = simulator.YumiSim()
     env = LocalEnvironment(sim, model)
     clock = _Clock()
     env.reset = clock.wrap('reset + render', env.reset)
     env.generate = clock.wrap('generation', env.generate)
     env.execute = clock.wrap('execution', env.execute)
-    saved = em.e_step, em.m_step, em.value_update
     em.e_step = clock.wrap('E-step', em.e_step)
     em.m_step = clock.wrap('M-step', em.m_step)
     em.value_update = clock.wrap('value', em.value_update)
@@ -160,26 +197,51 @@ def bench_em(iterations: int, batch: int) -> None:
         cfg = em.EMConfig(seed=0, iterations=iterations, batch_size=batch, latent_dim=3,
                           prior='normal')
         trainer = em.EMTrainer(env, cfg)
-        trainer.run_iteration()  # warm-up (first-call costs), not counted
-        clock.spent.clear()
-        t0 = time.perf_counter()
-        for _ in range(iterations):
-            trainer.run_iteration()
-        wall = time.perf_counter() - t0
+        t0, c0 = time.perf_counter(), time.process_time()
+        logs = trainer.train()
+        wall, cpu = time.perf_counter() - t0, time.process_time() - c0
     finally:
         em.e_step, em.m_step, em.value_update = saved
+        simulator.YumiSim.reset_batch = saved_reset
         sim.close()
-    print(f'\n== one EM iteration, batch {batch}, image {cfg.image_size}, M-step epochs '
-          f'{cfg.m_epochs} over buffer {cfg.m_buffer_size}, torch 1 thread (mean of '
-          f'{iterations} after a warm-up one)')
-    per = {k: v / iterations for k, v in clock.spent.items()}
-    per['rest'] = wall / iterations - sum(per.values())
-    for name, s in per.items():
-        print(f'{name:15s} {s * 1e3:8.1f} ms  {s / (wall / iterations):6.1%}')
-    eps = batch * iterations / wall
-    print(f'total {wall / iterations * 1e3:.1f} ms per iteration: {eps:.1f} episodes/s')
-    record(f'EM iteration batch {batch}', f'{eps:.1f} episodes/s',
-           '2x quick policy stage at the same curve', None, False)
+    curve = [{k: v for k, v in log.as_dict().items() if k != 'wall_s'} for log in logs]
+    per = dict(clock.spent)
+    per['rest'] = wall - sum(per.values())
+    return per, wall, cpu, curve, cfg
+
+
+def bench_em(iterations: int, batch: int) -> None:
+    """The quick profile's policy run (iterations x batch episodes, a VAE generator, kinematic
+    execution, torch 1 thread) with the code before the issue-13 changes (reference) and now,
+    back to back in one process: split, episodes/s (wall and CPU) and the learning curves."""
+    runs = {}
+    for name in ('reference', 'now'):
+        load = os.getloadavg()[0]
+        runs[name] = _em_run(iterations, batch, name == 'reference') + (load,)
+    cfg = runs['now'][4]
+    print(f'\n== EM policy run, {iterations} iterations x batch {batch}, image {cfg.image_size}, '
+          f'M-step {cfg.m_epochs} epochs over a buffer of up to {cfg.m_buffer_size}, torch 1 '
+          'thread; reference = full render per scene and per-minibatch image scaling')
+    print(f'{"phase":15s} {"reference":>18s} {"now":>18s}')
+    ref, now = runs['reference'], runs['now']
+    for k in ref[0]:
+        print(f'{k:15s} {ref[0][k] / iterations * 1e3:8.1f} ms {ref[0][k] / ref[1]:6.1%} '
+              f'{now[0][k] / iterations * 1e3:8.1f} ms {now[0][k] / now[1]:6.1%}')
+    eps = {k: batch * iterations / v[1] for k, v in runs.items()}
+    eps_cpu = {k: batch * iterations / v[2] for k, v in runs.items()}
+    same = ref[3] == now[3]
+    for k in runs:
+        print(f'{k:9s}: {runs[k][1]:.1f} s wall ({eps[k]:.1f} episodes/s), {runs[k][2]:.1f} s '
+              f'CPU ({eps_cpu[k]:.1f} episodes/CPU s), load average at start {runs[k][5]:.2f}')
+    ratio, ratio_cpu = eps['now'] / eps['reference'], eps_cpu['now'] / eps_cpu['reference']
+    print(f'speed-up {ratio:.2f}x wall, {ratio_cpu:.2f}x CPU; learning curves '
+          f'{"bit-identical" if same else "DIFFERENT"} ({len(now[3])} iterations, every '
+          'IterationLog field but wall_s)')
+    record(f'EM policy run {iterations}x{batch} episodes/s', f'{eps["now"]:.1f} /s (reference '
+           f'{eps["reference"]:.1f}; CPU {ratio_cpu:.2f}x)', '>= 2x at an identical curve',
+           ratio, ratio >= 2.0 and same)
+    record(f'EM learning curve {iterations}x{batch} vs reference',
+           'bit-identical' if same else 'different', 'identical', None, same)
 
 
 # --- 3. generative training seconds per epoch -----------------------------------------------
@@ -273,7 +335,7 @@ def main() -> int:
     p.add_argument('--no-naive', action='store_true', help='skip the naive (3 x 8 N^2 bytes)')
     p.add_argument('--repeats', type=int, default=3)
     p.add_argument('--kin-n', type=int, default=100_000)
-    p.add_argument('--em-iterations', type=int, default=2)
+    p.add_argument('--em-iterations', type=int, default=25)
     p.add_argument('--em-batch', type=int, default=48)
     p.add_argument('--gen-epochs', type=int, default=1)
     p.add_argument('--gen-threads', type=int, nargs='+', default=[1, 2])

@@ -255,9 +255,11 @@ def bench_gen(epochs: int, threads_list, batches) -> None:
     from generative_models.synthetic import make_synthetic_dataset
     from latent_campaign import profiles
     ds = make_synthetic_dataset(PAPER_DEMOS, seed=1)
-    print(f'\n== seconds per training epoch, {len(ds)} synthetic demonstrations, CPU '
-          f'(median of {epochs} epochs after a warm-up one; measurement only)')
+    print(f'\n== seconds per training epoch, {len(ds)} synthetic demonstrations, CPU, VAE5 and '
+          f'GAN5 (best and median of {epochs} epochs after a warm-up one; measurement only: the '
+          f'training defaults are not changed); load average {os.getloadavg()[0]:.2f}')
     per: dict[tuple[str, int, int], float] = {}
+    median: dict[tuple[str, int, int], float] = {}
     with tempfile.TemporaryDirectory(prefix='bench_perf_gen_') as tmp:
         for family, model_id in (('vae', 'VAE5'), ('infogan', 'GAN5')):
             for threads in threads_list:
@@ -270,29 +272,46 @@ def bench_gen(epochs: int, threads_list, batches) -> None:
                     training.train(grid.get_spec(model_id), ds,
                                    Path(tmp) / f'{family}_{threads}_{batch}', cfg, seed=0,
                                    device='cpu', callback=lambda e, r: rows.append(r))
-                    s = float(np.median([r['seconds'] for r in rows[1:]]))
-                    per[family, threads, batch] = s
-                    print(f'{family:8s} threads={threads} batch={batch:5d}: {s:.3f} s/epoch')
+                    secs = [r['seconds'] for r in rows[1:]]
+                    per[family, threads, batch] = float(min(secs))
+                    median[family, threads, batch] = float(np.median(secs))
     torch.set_num_threads(1)
-    for prof in (p for p in profiles.PROFILES.values() if p.name != 'tiny'):
-        total = 0.0
-        for spec in grid.PAPER_GRID:
-            if spec.model_id not in prof.models:
-                continue
-            ep = prof.vae_epochs if spec.family == 'vae' else prof.gan_epochs
-            scale = prof.dataset_size / PAPER_DEMOS
-            best = min(v for (f, _, b), v in per.items()
-                       if f == spec.family and b == prof.batch_size)
-            total += ep * best * scale
-        print(f'projected {prof.name} profile training (sequential, best threads at batch '
-              f'{prof.batch_size}): {total / 3600:.2f} h')
-        record(f'generative training, {prof.name} profile', f'{total / 3600:.2f} h CPU',
-               'measure only', None, None)
+    print(f'{"family":8s} {"threads":>7s} {"batch":>6s} {"s/epoch":>8s} {"median":>8s} '
+          f'{"demos/s":>9s}')
+    for (family, threads, batch), sec in per.items():
+        best = sec == min(v for k, v in per.items() if k[0] == family)
+        print(f'{family:8s} {threads:7d} {batch:6d} {sec:8.3f} '
+              f'{median[family, threads, batch]:8.3f} {PAPER_DEMOS / sec:9.0f}'
+              f'{"  <- best" if best else ""}')
     for family in ('vae', 'infogan'):
-        (f, t, b), s = min(((k, v) for k, v in per.items() if k[0] == family),
-                           key=lambda kv: kv[1])
-        record(f'{family} s/epoch on {PAPER_DEMOS}', f'{s:.3f} s (threads {t}, batch {b})',
-               'measure only', None, None)
+        (f, t, b), sec = min(((k, v) for k, v in per.items() if k[0] == family),
+                             key=lambda kv: kv[1])
+        record(f'{family} s/epoch on {PAPER_DEMOS} demonstrations', f'{sec:.3f} s (threads {t}, '
+               f'batch {b})', 'measure only', None, None)
+    # Projection: every model of a profile, its family's epochs, at the profile's batch size
+    # (a different batch would change the trained models) and the best thread count; the
+    # epoch time scaled by the profile's data set size.  One worker; two workers on the 2 cores
+    # halve it at best.
+    print('projected generative training per profile (sequential, best threads at the '
+          "profile's batch size):")
+    for prof in (p for p in profiles.PROFILES.values() if p.name != 'tiny'):
+        total, missing = 0.0, False
+        for spec in (s for s in grid.PAPER_GRID if s.model_id in prof.models):
+            ep = prof.vae_epochs if spec.family == 'vae' else prof.gan_epochs
+            secs = [v for (f, _, b), v in per.items()
+                    if f == spec.family and b == prof.batch_size]
+            if not secs:
+                missing = True
+                continue
+            total += ep * min(secs) * prof.dataset_size / PAPER_DEMOS
+        if missing:
+            print(f'  {prof.name}: batch {prof.batch_size} not measured')
+            continue
+        print(f'  {prof.name:6s} ({len(prof.models)} models, {prof.dataset_size} demonstrations, '
+              f'{prof.vae_epochs} VAE / {prof.gan_epochs} GAN epochs): {total / 3600:8.2f} h '
+              f'sequential, {total / 7200:8.2f} h on 2 workers at best')
+        record(f'generative training, {prof.name} profile', f'{total / 3600:.2f} h CPU '
+               f'({total / 7200:.2f} h on 2 workers at best)', 'measure only', None, None)
 
 
 # --- 4. kinematic execution ---------------------------------------------------------------
@@ -337,9 +356,9 @@ def main() -> int:
     p.add_argument('--kin-n', type=int, default=100_000)
     p.add_argument('--em-iterations', type=int, default=25)
     p.add_argument('--em-batch', type=int, default=48)
-    p.add_argument('--gen-epochs', type=int, default=1)
+    p.add_argument('--gen-epochs', type=int, default=3)
     p.add_argument('--gen-threads', type=int, nargs='+', default=[1, 2])
-    p.add_argument('--gen-batches', type=int, nargs='+', default=[256])
+    p.add_argument('--gen-batches', type=int, nargs='+', default=[256, 1024])
     args = p.parse_args()
     from threadpoolctl import threadpool_limits
     threadpool_limits(args.threads)

@@ -183,6 +183,10 @@ def test_float32_heights_are_within_the_tolerance_of_float64(kin):
     exact = kin.tcp_height(qs)
     fast = kin.tcp_height(qs.astype(np.float32)).astype(np.float64)
     assert np.abs(fast - exact).max() < kinematics._F32_HEIGHT_TOL / 10
+    # the lean float32 chain of the table check (tiny link entries dropped, signed relabelling)
+    lean = kin.tcp_height_fast([qs[:, j].astype(np.float32) for j in range(6)])
+    assert lean.dtype == np.float32
+    assert np.abs(lean.astype(np.float64) - exact).max() < kinematics._F32_HEIGHT_TOL / 10
 
 
 def _reference_execution(kin, traj, table_z=contracts.TABLE_TOP_Z):

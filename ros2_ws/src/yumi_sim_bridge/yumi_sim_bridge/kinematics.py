@@ -138,6 +138,23 @@ def _times_constant(row: list, terms: list[list[tuple[int, float]]]) -> list:
     return out
 
 
+_TINY = 1e-9  # link-matrix entries below this are rounding of cos(pi/2) (tcp_height_fast)
+
+
+def _lean_terms(m: np.ndarray) -> list:
+    """Columns 0-2 of a constant affine matrix as ('perm', (row, sign)) after dropping entries
+    below _TINY (each must then be a single +-1), column 3 as ('sum', [(row, factor), ..])."""
+    out = []
+    for k in range(3):
+        nz = [(i, float(m[i, k])) for i in range(3) if abs(m[i, k]) >= _TINY]
+        if len(nz) != 1 or abs(abs(nz[0][1]) - 1.0) > _TINY:
+            raise ValueError('link rotations must be signed permutations up to rounding')
+        out.append(('perm', (nz[0][0], 1.0 if nz[0][1] > 0 else -1.0)))
+    terms = [(i, float(m[i, 3])) for i in (3, 0, 1, 2) if abs(m[i, 3]) >= _TINY]
+    out.append(('sum', terms))
+    return out
+
+
 class ArmKinematics:
     """Forward/inverse kinematics of the right arm described by an :class:`ArmChain`."""
 
@@ -164,6 +181,12 @@ class ArmKinematics:
         # dropped and factors of +-1 applied as sign only: bit-identical to the dense sums
         # ((a m0k + b m1k) + c m2k) + d m3k, at a third of the operations (_sparse_terms).
         self._link_terms = [_sparse_terms(m) for m in self._links] + [_sparse_terms(self._tool)]
+        self._lean_terms = [_lean_terms(m) for m in self._links]
+        tool = _lean_terms(self._tool)
+        if tool[:3] != [('perm', (0, 1.0)), ('perm', (1, 1.0)), ('perm', (2, 1.0))] or \
+                sorted(i for i, _ in tool[3][1]) != [2, 3]:
+            raise ValueError('the tool transform must be a translation along link_7 z')
+        self._lean_tool_z = dict(tool[3][1])[2]
 
     def _fk_columns(self, q: list[np.ndarray]) -> list[list[np.ndarray]]:
         """TCP transform as nested lists t[row][col] (3 x 4) of arrays, from per-joint arrays."""
@@ -233,6 +256,44 @@ class ArmKinematics:
         # Rz(q_7) leaves the TCP (on joint 7's axis) in place
         out = _times_constant(r, self._link_terms[-1])[3]
         return np.broadcast_to(out, np.shape(joints[0])) if np.ndim(out) == 0 else out
+
+    def tcp_height_fast(self, joints: list[np.ndarray]) -> np.ndarray:
+        """:meth:`tcp_height_of_joints` from float32 arrays, leaner: the link matrices' entries
+        below _TINY (cos(pi/2) rounding, ~5e-12) are dropped and their +-1 entries become a
+        relabelling with a sign, so a joint costs a rotation and its offsets.  Within
+        _F32_HEIGHT_TOL / 10 of the float64 height (tested); the table check's fast path."""
+        vals = [float(v) for v in self._z_row]  # row entries: value = sign * array
+        signs = [1.0, 1.0, 1.0, 1.0]
+        for j in range(contracts.NUM_JOINTS - 1):
+            c, s = _cos_sin(joints[j])
+            a0, a1 = vals[0], vals[1]
+            same = signs[0] * signs[1] > 0
+            t, u = a0 * c, a1 * s
+            v, w = a1 * c, a0 * s
+            new0, new1 = (t + u if same else t - u), (v - w if same else v + w)
+            row = [(new0, signs[0]), (new1, signs[1]), (vals[2], signs[2]), (vals[3], signs[3])]
+            vals, signs = self._apply_lean(row, self._lean_terms[j])
+        (a2, s2), (a3, s3) = (vals[2], signs[2]), (vals[3], signs[3])
+        f = self._lean_tool_z
+        return a3 * s3 + a2 * (s2 * f)
+
+    @staticmethod
+    def _apply_lean(row, lean):
+        vals, signs = [], []
+        for kind, terms in lean:
+            if kind == 'perm':
+                i, sign = terms
+                vals.append(row[i][0])
+                signs.append(row[i][1] * sign)
+            else:  # offset column: sum of f_i * row_i with the unit term first
+                acc = None
+                for i, f in terms:
+                    a, sign = row[i]
+                    term = a * (f * sign) if f * sign != 1.0 else a
+                    acc = term if acc is None else acc + term
+                vals.append(acc)
+                signs.append(1.0)
+        return vals, signs
 
     # --- inverse kinematics ------------------------------------------------------------------
     def jacobian(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -407,8 +468,7 @@ def _below_table_at(kin: ArmKinematics, joints: list[np.ndarray],
     configurations closer than that to the table are recomputed in float64, so the decision is
     the float64 one.  Returns (below, a lower bound on the height), both of the joints' shape.
     """
-    z = kin.tcp_height_of_joints([q.astype(np.float32) for q in joints[:-1]])
-    z = z.astype(np.float64)
+    z = kin.tcp_height_fast([q.astype(np.float32) for q in joints[:-1]]).astype(np.float64)
     below = z < table_z
     unsure = np.abs(z - table_z) <= _F32_HEIGHT_TOL
     if np.any(unsure):
@@ -478,12 +538,17 @@ def execute_kinematic(kin: ArmKinematics, trajectories: np.ndarray,
         if buf is None:
             b = min(n, _CHUNK)
             buf = local.buf = np.empty((contracts.NUM_STEPS, contracts.NUM_JOINTS, b))
+            local.chunk = np.empty((b,) + contracts.TRAJECTORY_SHAPE, dtype=traj.dtype)
             local.weights = np.empty((_SEGMENTS.size - 1, b))
         block_stop = min(block_start + _BLOCK, n)
         for start in range(block_start, block_stop, _CHUNK):
             sl = slice(start, min(start + _CHUNK, block_stop))
             weights = local.weights[:, :sl.stop - sl.start] if check_table else None
-            paths, clipped = _integrate_chunk(traj[sl], q0, buf, weights, kin.reach)
+            # A sequential copy first: the time-major integration reads the chunk transposed,
+            # which from main memory (a cold chunk) costs ~5x the copy; from cache it does not.
+            chunk = local.chunk[:sl.stop - sl.start]
+            np.copyto(chunk, traj[sl])
+            paths, clipped = _integrate_chunk(chunk, q0, buf, weights, kin.reach)
             final[sl] = paths[-1].T
             flags = clipped.astype(np.uint8) * STATUS_JOINT_LIMIT
             if check_table:

@@ -289,29 +289,28 @@ def bench_gen(epochs: int, threads_list, batches) -> None:
         record(f'{family} s/epoch on {PAPER_DEMOS} demonstrations', f'{sec:.3f} s (threads {t}, '
                f'batch {b})', 'measure only', None, None)
     # Projection: every model of a profile, its family's epochs, at the profile's batch size
-    # (a different batch would change the trained models) and the best thread count; the
-    # epoch time scaled by the profile's data set size.  One worker; two workers on the 2 cores
-    # halve it at best.
-    print('projected generative training per profile (sequential, best threads at the '
-          "profile's batch size):")
+    # (a different batch would change the trained models); the epoch time scaled by the
+    # profile's data set size.  Either one worker at the best thread count, or two
+    # single-thread workers side by side on the 2 cores (half the 1-thread total, at best).
+    print("projected generative training per profile at the profile's batch size: one worker "
+          'at the best thread count / two 1-thread workers:')
     for prof in (p for p in profiles.PROFILES.values() if p.name != 'tiny'):
-        total, missing = 0.0, False
-        for spec in (s for s in grid.PAPER_GRID if s.model_id in prof.models):
-            ep = prof.vae_epochs if spec.family == 'vae' else prof.gan_epochs
-            secs = [v for (f, _, b), v in per.items()
-                    if f == spec.family and b == prof.batch_size]
-            if not secs:
-                missing = True
-                continue
-            total += ep * min(secs) * prof.dataset_size / PAPER_DEMOS
-        if missing:
-            print(f'  {prof.name}: batch {prof.batch_size} not measured')
+        total, single = 0.0, 0.0
+        specs = [s for s in grid.PAPER_GRID if s.model_id in prof.models]
+        if not any(b == prof.batch_size for (_, _, b) in per) or 1 not in threads_list:
+            print(f'  {prof.name}: batch {prof.batch_size} or 1 thread not measured')
             continue
-        print(f'  {prof.name:6s} ({len(prof.models)} models, {prof.dataset_size} demonstrations, '
+        for spec in specs:
+            ep = prof.vae_epochs if spec.family == 'vae' else prof.gan_epochs
+            scale = ep * prof.dataset_size / PAPER_DEMOS
+            total += scale * min(v for (f, _, b), v in per.items()
+                                 if f == spec.family and b == prof.batch_size)
+            single += scale * per[spec.family, 1, prof.batch_size]
+        print(f'  {prof.name:6s} ({len(specs)} models, {prof.dataset_size} demonstrations, '
               f'{prof.vae_epochs} VAE / {prof.gan_epochs} GAN epochs): {total / 3600:8.2f} h '
-              f'sequential, {total / 7200:8.2f} h on 2 workers at best')
-        record(f'generative training, {prof.name} profile', f'{total / 3600:.2f} h CPU '
-               f'({total / 7200:.2f} h on 2 workers at best)', 'measure only', None, None)
+              f'one worker, {single / 7200:8.2f} h two 1-thread workers')
+        record(f'generative training, {prof.name} profile', f'{total / 3600:.2f} h CPU one '
+               f'worker, {single / 7200:.2f} h two', 'measure only', None, None)
 
 
 # --- 4. kinematic execution ---------------------------------------------------------------

@@ -328,14 +328,16 @@ def bench_kin(n: int, repeats: int, exhaustive_n: int) -> None:
     print(f'\n== kinematic execution, N={n} demonstrations + N(0, 0.02) noise, 2 threads; load '
           f'average {os.getloadavg()[0]:.2f}')
     rates = {}
-    for check in (False, True):
-        c0 = time.process_time()
-        best, walls, res = _best(lambda: kinematics.execute_kinematic(
-            kin, traj, check_table=check, threads=2), repeats)
-        cpu = (time.process_time() - c0) / repeats
-        rates[check] = n / best
-        print(f'table_check={check!s:5}: {n / best:>11,.0f} traj/s ({_spread(walls)}; '
-              f'{cpu / n * 1e6:.2f} CPU us per trajectory, both threads)')
+    for threads in (1, 2):  # the issue's figure is 2 threads; 1 shows what the 2nd core adds
+        for check in (False, True):
+            c0 = time.process_time()
+            best, walls, out = _best(lambda: kinematics.execute_kinematic(
+                kin, traj, check_table=check, threads=threads), repeats)
+            cpu = (time.process_time() - c0) / repeats
+            if threads == 2:
+                rates[check], res = n / best, out
+            print(f'threads {threads} table_check={check!s:5}: {n / best:>11,.0f} traj/s '
+                  f'({_spread(walls)}; {cpu / n * 1e6:.2f} CPU us per trajectory)')
     m = min(n, exhaustive_n)
     heights = kin.tcp_height(kinematics.joint_paths(traj[:m]))
     same = np.array_equal(res.item_status[:m] & 2 > 0,

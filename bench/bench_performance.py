@@ -165,9 +165,11 @@ class _ScaledPerMinibatch:
         return self.pi(images)
 
 
-def _em_run(iterations: int, batch: int, reference: bool):
-    """One policy run (fresh sim, model and trainer; seed 0); per-phase seconds, wall, CPU s and
-    the learning curve (every IterationLog field but wall_s)."""
+def _em_runs(iterations: int, batch: int) -> dict:
+    """The reference and the current policy run (each: fresh sim, model and trainer, seed 0),
+    one iteration of each in turn, so that other work on the machine slows both alike.
+    Per variant: per-phase seconds, wall and CPU seconds (its iterations only), the curve
+    (every IterationLog field but wall_s)."""
     import torch
 
     from em_trainer import em
@@ -175,67 +177,78 @@ def _em_run(iterations: int, batch: int, reference: bool):
     from generative_models.model import TrajectoryModel, build_module
     from yumi_sim_bridge import simulator
     torch.set_num_threads(1)
-    torch.manual_seed(0)
-    model = TrajectoryModel(build_module('vae', 3), {'model_id': 'bench_vae', 'family': 'vae',
-                                                      'latent_dim': 3, 'scaler': None}, 'cpu')
-    saved_reset = simulator.YumiSim.reset_batch
-    saved = em.e_step, em.m_step, em.value_update
-    if reference:
-        simulator.YumiSim.reset_batch = _reference_reset_batch
-        real = em.m_step
-        em.m_step = lambda pi, *a: real(_ScaledPerMinibatch(pi), *a)
-    sim = simulator.YumiSim()
-    env = LocalEnvironment(sim, model)
-    clock = _Clock()
-    env.reset = clock.wrap('reset + render', env.reset)
-    env.generate = clock.wrap('generation', env.generate)
-    env.execute = clock.wrap('execution', env.execute)
-    em.e_step = clock.wrap('E-step', em.e_step)
-    em.m_step = clock.wrap('M-step', em.m_step)
-    em.value_update = clock.wrap('value', em.value_update)
-    try:
+    real = em.e_step, em.m_step, em.value_update
+    runs = {}
+    for name in ('reference', 'now'):
+        torch.manual_seed(0)
+        model = TrajectoryModel(build_module('vae', 3), {'model_id': 'bench_vae', 'family': 'vae',
+                                                          'latent_dim': 3, 'scaler': None}, 'cpu')
+        sim = simulator.YumiSim()
+        env = LocalEnvironment(sim, model)
+        clock = _Clock()
+        if name == 'reference':
+            env.reset = lambda seeds, render, sim=sim: _reference_reset_batch(
+                sim, [int(v) for v in np.asarray(seeds).reshape(-1)], render)
+            m_step = lambda pi, *a: real[1](_ScaledPerMinibatch(pi), *a)  # noqa: E731
+        else:
+            m_step = real[1]
+        env.reset = clock.wrap('reset + render', env.reset)
+        env.generate = clock.wrap('generation', env.generate)
+        env.execute = clock.wrap('execution', env.execute)
+        steps = (clock.wrap('E-step', real[0]), clock.wrap('M-step', m_step),
+                 clock.wrap('value', real[2]))
         cfg = em.EMConfig(seed=0, iterations=iterations, batch_size=batch, latent_dim=3,
                           prior='normal')
-        trainer = em.EMTrainer(env, cfg)
-        t0, c0 = time.perf_counter(), time.process_time()
-        logs = trainer.train()
-        wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+        runs[name] = {'sim': sim, 'trainer': em.EMTrainer(env, cfg), 'clock': clock,
+                      'steps': steps, 'wall': 0.0, 'cpu': 0.0, 'cfg': cfg}
+    try:
+        for _ in range(iterations):
+            for r in runs.values():
+                em.e_step, em.m_step, em.value_update = r['steps']
+                t0, c0 = time.perf_counter(), time.process_time()
+                r['trainer'].run_iteration()
+                r['wall'] += time.perf_counter() - t0
+                r['cpu'] += time.process_time() - c0
     finally:
-        em.e_step, em.m_step, em.value_update = saved
-        simulator.YumiSim.reset_batch = saved_reset
-        sim.close()
-    curve = [{k: v for k, v in log.as_dict().items() if k != 'wall_s'} for log in logs]
-    per = dict(clock.spent)
-    per['rest'] = wall - sum(per.values())
-    return per, wall, cpu, curve, cfg
+        em.e_step, em.m_step, em.value_update = real
+        for r in runs.values():
+            r['sim'].close()
+    for r in runs.values():
+        r['per'] = dict(r['clock'].spent)
+        r['per']['rest'] = r['wall'] - sum(r['per'].values())
+        r['curve'] = [{k: v for k, v in log.as_dict().items() if k != 'wall_s'}
+                      for log in r['trainer'].logs]
+    return runs
 
 
 def bench_em(iterations: int, batch: int) -> None:
     """The quick profile's policy run (iterations x batch episodes, a VAE generator, kinematic
     execution, torch 1 thread) with the code before the issue-13 changes (reference) and now,
-    back to back in one process: split, episodes/s (wall and CPU) and the learning curves."""
-    runs = {}
-    for name in ('reference', 'now'):
-        load = os.getloadavg()[0]
-        runs[name] = _em_run(iterations, batch, name == 'reference') + (load,)
-    cfg = runs['now'][4]
+    iteration by iteration in turn in one process: split, episodes/s (wall and CPU) and the
+    learning curves."""
+    load = os.getloadavg()[0]
+    runs = _em_runs(iterations, batch)
+    ref, now = runs['reference'], runs['now']
+    cfg = now['cfg']
     print(f'\n== EM policy run, {iterations} iterations x batch {batch}, image {cfg.image_size}, '
           f'M-step {cfg.m_epochs} epochs over a buffer of up to {cfg.m_buffer_size}, torch 1 '
-          'thread; reference = full render per scene and per-minibatch image scaling')
+          'thread; reference = full render per scene and per-minibatch image scaling; the two '
+          f'runs alternate iterations; load average {load:.2f} at the start, '
+          f'{os.getloadavg()[0]:.2f} at the end')
     print(f'{"phase":15s} {"reference":>18s} {"now":>18s}')
-    ref, now = runs['reference'], runs['now']
-    for k in ref[0]:
-        print(f'{k:15s} {ref[0][k] / iterations * 1e3:8.1f} ms {ref[0][k] / ref[1]:6.1%} '
-              f'{now[0][k] / iterations * 1e3:8.1f} ms {now[0][k] / now[1]:6.1%}')
-    eps = {k: batch * iterations / v[1] for k, v in runs.items()}
-    eps_cpu = {k: batch * iterations / v[2] for k, v in runs.items()}
-    same = ref[3] == now[3]
-    for k in runs:
-        print(f'{k:9s}: {runs[k][1]:.1f} s wall ({eps[k]:.1f} episodes/s), {runs[k][2]:.1f} s '
-              f'CPU ({eps_cpu[k]:.1f} episodes/CPU s), load average at start {runs[k][5]:.2f}')
+    for k in ref['per']:
+        cells = [f'{r["per"][k] / iterations * 1e3:8.1f} ms {r["per"][k] / r["wall"]:6.1%}'
+                 for r in (ref, now)]
+        print(f'{k:15s} {cells[0]} {cells[1]}')
+    eps = {k: batch * iterations / v['wall'] for k, v in runs.items()}
+    eps_cpu = {k: batch * iterations / v['cpu'] for k, v in runs.items()}
+    same = ref['curve'] == now['curve']
+    for k, r in runs.items():
+        print(f'{k:9s}: {r["wall"]:.1f} s wall ({eps[k]:.1f} episodes/s), {r["cpu"]:.1f} s CPU '
+              f'({eps_cpu[k]:.1f} episodes/CPU s)')
     ratio, ratio_cpu = eps['now'] / eps['reference'], eps_cpu['now'] / eps_cpu['reference']
     print(f'speed-up {ratio:.2f}x wall, {ratio_cpu:.2f}x CPU; learning curves '
-          f'{"bit-identical" if same else "DIFFERENT"} ({len(now[3])} iterations, every '
+          f'{"bit-identical" if same else "DIFFERENT"} ({len(now["curve"])} iterations, every '
           'IterationLog field but wall_s)')
     record(f'EM policy run {iterations}x{batch} episodes/s', f'{eps["now"]:.1f} /s (reference '
            f'{eps["reference"]:.1f}; CPU {ratio_cpu:.2f}x)', '>= 2x at an identical curve',

@@ -6,9 +6,11 @@
         requirements) and the naive full-matrix float64 version, with the float32 GEMM floor of
         the same size measured in the same run; the results must be identical to the naive
         ones (prdc uses a strict `<`: its figures are printed, not compared).
-2. em:  one EM iteration of the quick profile's policy stage (batch 48, real simulator,
-        kinematic execution, a VAE generator) split into reset and render, generation,
-        execution, E-step, M-step, value update and the rest.
+2. em:  the quick profile's policy run (25 iterations x 48, real simulator, kinematic
+        execution, a VAE generator) with the code before issue 13's changes (full render per
+        scene, per-minibatch image scaling) and now, back to back: split into reset and render,
+        generation, execution, E-step, M-step, value update and the rest, episodes/s (wall and
+        CPU) and whether the learning curves are bit-identical.
 3. gen: seconds per training epoch on 15750 demonstrations per family for torch threads and
         batch sizes (measurement only: training defaults are not changed), and the projected
         sequential wall time of the paper, study and quick profiles at the profiles' batch
@@ -135,51 +137,124 @@ class _Clock:
         return timed
 
 
-def bench_em(iterations: int, batch: int) -> None:
+def _reference_reset_batch(self, seeds, render=True, width=None, height=None):
+    """YumiSim.reset_batch before the composite: one full TinyRenderer render per scene."""
+    from yumi_sim_bridge import simulator, task
+    w, h = simulator._check_size(width, height, self.width, self.height)
+    states = task.sample_task_states(seeds)
+    if not render:
+        return None, states
+    images = np.empty((states.shape[0], h, w, 3), dtype=np.uint8)
+    for i, z in enumerate(states):
+        self.set_task_state(z)
+        images[i] = self.render(w, h)
+    return images, states
+
+
+class _ScaledPerMinibatch:
+    """An ImagePolicy seen by em.m_step as before the buffer was scaled once: ``scale`` passes
+    the uint8 images through and ``forward_scaled`` is pi(images[idx]), which scales them."""
+
+    def __init__(self, pi) -> None:
+        self.pi = pi
+
+    def scale(self, images):
+        return images
+
+    def forward_scaled(self, images):
+        return self.pi(images)
+
+
+def _em_runs(iterations: int, batch: int) -> dict:
+    """The reference and the current policy run (each: fresh sim, model and trainer, seed 0),
+    one iteration of each in turn, so that other work on the machine slows both alike.
+    Per variant: per-phase seconds, wall and CPU seconds (its iterations only), the curve
+    (every IterationLog field but wall_s)."""
     import torch
 
     from em_trainer import em
     from em_trainer.local_env import LocalEnvironment
     from generative_models.model import TrajectoryModel, build_module
-    from yumi_sim_bridge.simulator import YumiSim
+    from yumi_sim_bridge import simulator
     torch.set_num_threads(1)
-    torch.manual_seed(0)
-    model = TrajectoryModel(build_module('vae', 3), {'model_id': 'bench_vae', 'family': 'vae',
-                                                      'latent_dim': 3, 'scaler': None}, 'cpu')
-    sim = YumiSim()
-    env = LocalEnvironment(sim, model)
-    clock = _Clock()
-    env.reset = clock.wrap('reset + render', env.reset)
-    env.generate = clock.wrap('generation', env.generate)
-    env.execute = clock.wrap('execution', env.execute)
-    saved = em.e_step, em.m_step, em.value_update
-    em.e_step = clock.wrap('E-step', em.e_step)
-    em.m_step = clock.wrap('M-step', em.m_step)
-    em.value_update = clock.wrap('value', em.value_update)
-    try:
+    real = em.e_step, em.m_step, em.value_update
+    runs = {}
+    for name in ('reference', 'now'):
+        torch.manual_seed(0)
+        model = TrajectoryModel(build_module('vae', 3), {'model_id': 'bench_vae', 'family': 'vae',
+                                                          'latent_dim': 3, 'scaler': None}, 'cpu')
+        sim = simulator.YumiSim()
+        env = LocalEnvironment(sim, model)
+        clock = _Clock()
+        if name == 'reference':
+            env.reset = lambda seeds, render, sim=sim: _reference_reset_batch(
+                sim, [int(v) for v in np.asarray(seeds).reshape(-1)], render)
+            m_step = lambda pi, *a: real[1](_ScaledPerMinibatch(pi), *a)  # noqa: E731
+        else:
+            m_step = real[1]
+        env.reset = clock.wrap('reset + render', env.reset)
+        env.generate = clock.wrap('generation', env.generate)
+        env.execute = clock.wrap('execution', env.execute)
+        steps = (clock.wrap('E-step', real[0]), clock.wrap('M-step', m_step),
+                 clock.wrap('value', real[2]))
         cfg = em.EMConfig(seed=0, iterations=iterations, batch_size=batch, latent_dim=3,
                           prior='normal')
-        trainer = em.EMTrainer(env, cfg)
-        trainer.run_iteration()  # warm-up (first-call costs), not counted
-        clock.spent.clear()
-        t0 = time.perf_counter()
+        runs[name] = {'sim': sim, 'trainer': em.EMTrainer(env, cfg), 'clock': clock,
+                      'steps': steps, 'wall': 0.0, 'cpu': 0.0, 'cfg': cfg}
+    try:
         for _ in range(iterations):
-            trainer.run_iteration()
-        wall = time.perf_counter() - t0
+            for r in runs.values():
+                em.e_step, em.m_step, em.value_update = r['steps']
+                t0, c0 = time.perf_counter(), time.process_time()
+                r['trainer'].run_iteration()
+                r['wall'] += time.perf_counter() - t0
+                r['cpu'] += time.process_time() - c0
     finally:
-        em.e_step, em.m_step, em.value_update = saved
-        sim.close()
-    print(f'\n== one EM iteration, batch {batch}, image {cfg.image_size}, M-step epochs '
-          f'{cfg.m_epochs} over buffer {cfg.m_buffer_size}, torch 1 thread (mean of '
-          f'{iterations} after a warm-up one)')
-    per = {k: v / iterations for k, v in clock.spent.items()}
-    per['rest'] = wall / iterations - sum(per.values())
-    for name, s in per.items():
-        print(f'{name:15s} {s * 1e3:8.1f} ms  {s / (wall / iterations):6.1%}')
-    eps = batch * iterations / wall
-    print(f'total {wall / iterations * 1e3:.1f} ms per iteration: {eps:.1f} episodes/s')
-    record(f'EM iteration batch {batch}', f'{eps:.1f} episodes/s',
-           '2x quick policy stage at the same curve', None, False)
+        em.e_step, em.m_step, em.value_update = real
+        for r in runs.values():
+            r['sim'].close()
+    for r in runs.values():
+        r['per'] = dict(r['clock'].spent)
+        r['per']['rest'] = r['wall'] - sum(r['per'].values())
+        r['curve'] = [{k: v for k, v in log.as_dict().items() if k != 'wall_s'}
+                      for log in r['trainer'].logs]
+    return runs
+
+
+def bench_em(iterations: int, batch: int) -> None:
+    """The quick profile's policy run (iterations x batch episodes, a VAE generator, kinematic
+    execution, torch 1 thread) with the code before the issue-13 changes (reference) and now,
+    iteration by iteration in turn in one process: split, episodes/s (wall and CPU) and the
+    learning curves."""
+    load = os.getloadavg()[0]
+    runs = _em_runs(iterations, batch)
+    ref, now = runs['reference'], runs['now']
+    cfg = now['cfg']
+    print(f'\n== EM policy run, {iterations} iterations x batch {batch}, image {cfg.image_size}, '
+          f'M-step {cfg.m_epochs} epochs over a buffer of up to {cfg.m_buffer_size}, torch 1 '
+          'thread; reference = full render per scene and per-minibatch image scaling; the two '
+          f'runs alternate iterations; load average {load:.2f} at the start, '
+          f'{os.getloadavg()[0]:.2f} at the end')
+    print(f'{"phase":15s} {"reference":>18s} {"now":>18s}')
+    for k in ref['per']:
+        cells = [f'{r["per"][k] / iterations * 1e3:8.1f} ms {r["per"][k] / r["wall"]:6.1%}'
+                 for r in (ref, now)]
+        print(f'{k:15s} {cells[0]} {cells[1]}')
+    eps = {k: batch * iterations / v['wall'] for k, v in runs.items()}
+    eps_cpu = {k: batch * iterations / v['cpu'] for k, v in runs.items()}
+    same = ref['curve'] == now['curve']
+    for k, r in runs.items():
+        print(f'{k:9s}: {r["wall"]:.1f} s wall ({eps[k]:.1f} episodes/s), {r["cpu"]:.1f} s CPU '
+              f'({eps_cpu[k]:.1f} episodes/CPU s)')
+    ratio, ratio_cpu = eps['now'] / eps['reference'], eps_cpu['now'] / eps_cpu['reference']
+    print(f'speed-up {ratio:.2f}x wall, {ratio_cpu:.2f}x CPU; learning curves '
+          f'{"bit-identical" if same else "DIFFERENT"} ({len(now["curve"])} iterations, every '
+          'IterationLog field but wall_s)')
+    record(f'EM policy run {iterations}x{batch} episodes/s', f'{eps["now"]:.1f} /s (reference '
+           f'{eps["reference"]:.1f}; CPU {ratio_cpu:.2f}x)', '>= 2x at an identical curve',
+           ratio, ratio >= 2.0 and same)
+    record(f'EM learning curve {iterations}x{batch} vs reference',
+           'bit-identical' if same else 'different', 'identical', None, same)
 
 
 # --- 3. generative training seconds per epoch -----------------------------------------------
@@ -193,9 +268,11 @@ def bench_gen(epochs: int, threads_list, batches) -> None:
     from generative_models.synthetic import make_synthetic_dataset
     from latent_campaign import profiles
     ds = make_synthetic_dataset(PAPER_DEMOS, seed=1)
-    print(f'\n== seconds per training epoch, {len(ds)} synthetic demonstrations, CPU '
-          f'(median of {epochs} epochs after a warm-up one; measurement only)')
+    print(f'\n== seconds per training epoch, {len(ds)} synthetic demonstrations, CPU, VAE5 and '
+          f'GAN5 (best and median of {epochs} epochs after a warm-up one; measurement only: the '
+          f'training defaults are not changed); load average {os.getloadavg()[0]:.2f}')
     per: dict[tuple[str, int, int], float] = {}
+    median: dict[tuple[str, int, int], float] = {}
     with tempfile.TemporaryDirectory(prefix='bench_perf_gen_') as tmp:
         for family, model_id in (('vae', 'VAE5'), ('infogan', 'GAN5')):
             for threads in threads_list:
@@ -208,29 +285,45 @@ def bench_gen(epochs: int, threads_list, batches) -> None:
                     training.train(grid.get_spec(model_id), ds,
                                    Path(tmp) / f'{family}_{threads}_{batch}', cfg, seed=0,
                                    device='cpu', callback=lambda e, r: rows.append(r))
-                    s = float(np.median([r['seconds'] for r in rows[1:]]))
-                    per[family, threads, batch] = s
-                    print(f'{family:8s} threads={threads} batch={batch:5d}: {s:.3f} s/epoch')
+                    secs = [r['seconds'] for r in rows[1:]]
+                    per[family, threads, batch] = float(min(secs))
+                    median[family, threads, batch] = float(np.median(secs))
     torch.set_num_threads(1)
-    for prof in (p for p in profiles.PROFILES.values() if p.name != 'tiny'):
-        total = 0.0
-        for spec in grid.PAPER_GRID:
-            if spec.model_id not in prof.models:
-                continue
-            ep = prof.vae_epochs if spec.family == 'vae' else prof.gan_epochs
-            scale = prof.dataset_size / PAPER_DEMOS
-            best = min(v for (f, _, b), v in per.items()
-                       if f == spec.family and b == prof.batch_size)
-            total += ep * best * scale
-        print(f'projected {prof.name} profile training (sequential, best threads at batch '
-              f'{prof.batch_size}): {total / 3600:.2f} h')
-        record(f'generative training, {prof.name} profile', f'{total / 3600:.2f} h CPU',
-               'measure only', None, None)
+    print(f'{"family":8s} {"threads":>7s} {"batch":>6s} {"s/epoch":>8s} {"median":>8s} '
+          f'{"demos/s":>9s}')
+    for (family, threads, batch), sec in per.items():
+        best = sec == min(v for k, v in per.items() if k[0] == family)
+        print(f'{family:8s} {threads:7d} {batch:6d} {sec:8.3f} '
+              f'{median[family, threads, batch]:8.3f} {PAPER_DEMOS / sec:9.0f}'
+              f'{"  <- best" if best else ""}')
     for family in ('vae', 'infogan'):
-        (f, t, b), s = min(((k, v) for k, v in per.items() if k[0] == family),
-                           key=lambda kv: kv[1])
-        record(f'{family} s/epoch on {PAPER_DEMOS}', f'{s:.3f} s (threads {t}, batch {b})',
-               'measure only', None, None)
+        (f, t, b), sec = min(((k, v) for k, v in per.items() if k[0] == family),
+                             key=lambda kv: kv[1])
+        record(f'{family} s/epoch on {PAPER_DEMOS} demonstrations', f'{sec:.3f} s (threads {t}, '
+               f'batch {b})', 'measure only', None, None)
+    # Projection: every model of a profile, its family's epochs, at the profile's batch size
+    # (a different batch would change the trained models); the epoch time scaled by the
+    # profile's data set size.  Either one worker at the best thread count, or two
+    # single-thread workers side by side on the 2 cores (half the 1-thread total, at best).
+    print("projected generative training per profile at the profile's batch size: one worker "
+          'at the best thread count / two 1-thread workers:')
+    for prof in (p for p in profiles.PROFILES.values() if p.name != 'tiny'):
+        total, single = 0.0, 0.0
+        specs = [s for s in grid.PAPER_GRID if s.model_id in prof.models]
+        if not any(b == prof.batch_size for (_, _, b) in per) or 1 not in threads_list:
+            print(f'  {prof.name}: batch {prof.batch_size} or 1 thread not measured')
+            continue
+        for spec in specs:
+            ep = prof.vae_epochs if spec.family == 'vae' else prof.gan_epochs
+            scale = ep * prof.dataset_size / PAPER_DEMOS
+            total += scale * min(v for (f, _, b), v in per.items()
+                                 if f == spec.family and b == prof.batch_size)
+            single += scale * per[spec.family, 1, prof.batch_size]
+        print(f'  {prof.name:6s} ({len(specs)} models, {prof.dataset_size} demonstrations, '
+              f'{prof.vae_epochs} VAE / {prof.gan_epochs} GAN epochs): {total / 3600:8.2f} h '
+              f'one worker, {single / 7200:8.2f} h two 1-thread workers')
+        record(f'generative training, {prof.name} profile', f'{total / 3600:.2f} h CPU one '
+               f'worker, {single / 7200:.2f} h two', 'measure only', None, None)
 
 
 # --- 4. kinematic execution ---------------------------------------------------------------
@@ -245,13 +338,19 @@ def bench_kin(n: int, repeats: int, exhaustive_n: int) -> None:
     traj = traj + rng.normal(0.0, 0.02, traj.shape).astype(np.float32)
     sim = YumiSim()
     kin = sim.kinematics
-    print(f'\n== kinematic execution, N={n} demonstrations + N(0, 0.02) noise, 2 threads')
+    print(f'\n== kinematic execution, N={n} demonstrations + N(0, 0.02) noise, 2 threads; load '
+          f'average {os.getloadavg()[0]:.2f}')
     rates = {}
-    for check in (False, True):
-        best, walls, res = _best(lambda: kinematics.execute_kinematic(
-            kin, traj, check_table=check, threads=2), repeats)
-        rates[check] = n / best
-        print(f'table_check={check!s:5}: {n / best:>11,.0f} traj/s ({_spread(walls)})')
+    for threads in (1, 2):  # the issue's figure is 2 threads; 1 shows what the 2nd core adds
+        for check in (False, True):
+            c0 = time.process_time()
+            best, walls, out = _best(lambda: kinematics.execute_kinematic(
+                kin, traj, check_table=check, threads=threads), repeats)
+            cpu = (time.process_time() - c0) / repeats
+            if threads == 2:
+                rates[check], res = n / best, out
+            print(f'threads {threads} table_check={check!s:5}: {n / best:>11,.0f} traj/s '
+                  f'({_spread(walls)}; {cpu / n * 1e6:.2f} CPU us per trajectory)')
     m = min(n, exhaustive_n)
     heights = kin.tcp_height(kinematics.joint_paths(traj[:m]))
     same = np.array_equal(res.item_status[:m] & 2 > 0,
@@ -273,11 +372,11 @@ def main() -> int:
     p.add_argument('--no-naive', action='store_true', help='skip the naive (3 x 8 N^2 bytes)')
     p.add_argument('--repeats', type=int, default=3)
     p.add_argument('--kin-n', type=int, default=100_000)
-    p.add_argument('--em-iterations', type=int, default=2)
+    p.add_argument('--em-iterations', type=int, default=25)
     p.add_argument('--em-batch', type=int, default=48)
-    p.add_argument('--gen-epochs', type=int, default=1)
+    p.add_argument('--gen-epochs', type=int, default=3)
     p.add_argument('--gen-threads', type=int, nargs='+', default=[1, 2])
-    p.add_argument('--gen-batches', type=int, nargs='+', default=[256])
+    p.add_argument('--gen-batches', type=int, nargs='+', default=[256, 1024])
     args = p.parse_args()
     from threadpoolctl import threadpool_limits
     threadpool_limits(args.threads)

@@ -78,6 +78,11 @@ def test_l3_rejects_neighbourhoods_that_do_not_match_the_settings():
     short[3] = (hoods[3][0][:19], hoods[3][1][:19])
     with pytest.raises(ValueError, match='L3 anchor 3: expected 20 points, got 19 latents'):
         M.local_linearity(short, settings)
+    lat, es = hoods[3]  # too many latents, too few or too many end states: each refused
+    for bad in ((np.concatenate([lat, lat[:1]]), es), (lat[:19], es), (lat, es[:19]),
+                (lat, np.concatenate([es, es[:1]]))):
+        with pytest.raises(ValueError, match='L3 anchor 3: expected 20 points'):
+            M.local_linearity({**hoods, 3: bad}, settings)
     # l3_train = Na + 1 determines the affine map exactly; Na does not.
     exact = M.EvaluationSettings(measures=('l3',), l3_anchors=2, l3_points=20,
                                  l3_train=LATENT_DIM + 1)

@@ -16,25 +16,27 @@ from latent_policy_common import contracts
 
 
 def test_kl_to_standard_normal_known_answer():
-    mean = torch.tensor([[0.0, 1.0], [2.0, -1.0]], dtype=torch.float64)
-    log_std = torch.tensor([[0.0, math.log(2.0)], [math.log(0.5), 0.0]], dtype=torch.float64)
+    # 3 samples x 2 latent dims (not square: summing over the batch instead of the latent
+    # dims, then averaging, would give another number)
+    mean = torch.tensor([[0.0, 1.0], [2.0, -1.0], [0.5, 0.0]], dtype=torch.float64)
+    log_std = torch.tensor([[0.0, math.log(2.0)], [math.log(0.5), 0.0], [0.0, 0.0]],
+                           dtype=torch.float64)
 
     def kl(m, s):  # KL(N(m, s^2) || N(0, 1)) of one dimension
         return 0.5 * (m * m + s * s - 1.0) - math.log(s)
 
-    row0 = kl(0.0, 1.0) + kl(1.0, 2.0)
-    row1 = kl(2.0, 0.5) + kl(-1.0, 1.0)
-    assert float(kl_to_standard_normal(mean, log_std)) == pytest.approx(0.5 * (row0 + row1),
+    rows = [kl(0.0, 1.0) + kl(1.0, 2.0), kl(2.0, 0.5) + kl(-1.0, 1.0), kl(0.5, 1.0)]
+    assert float(kl_to_standard_normal(mean, log_std)) == pytest.approx(sum(rows) / 3,
                                                                         rel=1e-12)
     assert float(kl_to_standard_normal(torch.zeros(3, 4), torch.zeros(3, 4))) == 0.0
 
 
 def test_reconstruction_loss_is_per_element_mean_square():
-    tau = torch.zeros((2, *contracts.TRAJECTORY_SHAPE), dtype=torch.float64)
+    tau = torch.full((2, *contracts.TRAJECTORY_SHAPE), 0.25, dtype=torch.float64)
     recon = tau.clone()
-    recon[0, 3, 10] = 2.0
-    recon[1, 0, 0] = -1.0
-    want = (4.0 + 1.0) / (2 * contracts.TRAJECTORY_DIM)
+    recon[0, 3, 10] = 2.25
+    recon[1, 0, 0] = -0.75
+    want = (4.0 + 1.0) / (2 * contracts.TRAJECTORY_DIM)  # only the differences count
     assert float(reconstruction_loss(recon, tau)) == pytest.approx(want, rel=1e-12)
     # tau may come flat (N, 553): it is compared element by element in joint-major order
     assert float(reconstruction_loss(recon, tau.reshape(2, -1))) == pytest.approx(want)

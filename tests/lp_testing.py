@@ -1,6 +1,7 @@
 """Helpers for graph tests (imported by conftest.py and by bench scripts)."""
 from __future__ import annotations
 
+import json
 import os
 from pathlib import Path
 import time
@@ -13,6 +14,27 @@ clean_fastdds_shm = processes.clean_fastdds_shm
 executable_path = processes.executable_path
 
 ROOT = Path(__file__).resolve().parents[1]
+
+
+GOLDEN_TINY = ROOT / 'tests' / 'latent_campaign' / 'golden_tiny.json'
+
+
+def campaign_results(folder: Path) -> dict:
+    """Every number a campaign keeps, as JSON values: metrics, learning curves (run.json; not
+    the faithful-EM runs, whose curves were seen to differ between two runs) and the models'
+    final losses and weight hashes.  ``GOLDEN_TINY``: the tiny profile's, recorded from the
+    campaign before its jobs moved to Dask (issue 12)."""
+    out = {}
+    for f in sorted((folder / 'metrics').glob('*.json')):
+        if f.name != 'analysis.json':
+            out[f'metrics/{f.stem}'] = json.loads(f.read_text())['measures']
+    for f in sorted((folder / 'policies').glob('*/*/run.json')):
+        if not f.parent.parent.name.endswith('_paper_em'):
+            out[str(f.relative_to(folder))] = json.loads(f.read_text())
+    for f in sorted((folder / 'models').glob('*/spec.json')):
+        spec = json.loads(f.read_text())
+        out[str(f.relative_to(folder))] = [spec['final_losses'], spec.get('weights_sha256')]
+    return json.loads(json.dumps(out))
 
 
 def domain_id_for_test(index: int) -> int:

@@ -12,6 +12,7 @@ import time
 import pytest
 
 from latent_campaign.processes import executable_path
+from lp_testing import GOLDEN_TINY, campaign_results
 
 pytestmark = pytest.mark.slow
 
@@ -42,8 +43,12 @@ def test_tiny_campaign_killed_mid_stage_resumes_and_reports(tmp_path, node_env):
     def runs_done():
         return len(list((folder / 'policies').glob('*/*/run.json')))
 
+    # (Policy jobs may start, and finish, before the last evaluation ends: wait for both, and
+    # for a run that is mid-way.)
     while not (_stage_status(folder).get('policies') == 'running' and
-               list((folder / 'policies').glob('*/*/log.jsonl'))):
+               _stage_status(folder).get('evaluation') == 'done' and
+               [p for p in (folder / 'policies').glob('*/*/log.jsonl')
+                if not (p.parent / 'run.json').exists()]):
         assert proc.poll() is None, (folder.parent / 'camp.out').read_text()[-3000:]
         assert time.monotonic() < deadline, 'campaign never reached the policies stage'
         time.sleep(0.05)
@@ -61,8 +66,13 @@ def test_tiny_campaign_killed_mid_stage_resumes_and_reports(tmp_path, node_env):
     status = _stage_status(folder)
     assert set(status.values()) == {'done'}, status
     assert sorted(p.name for p in (folder / 'models').iterdir()) == finished_models
-    # The killed attempt's bag is kept and still opens; the resumed one is a new bag.
-    assert (folder / 'bags' / 'policies_0').is_dir() and (folder / 'bags' / 'policies_1').is_dir()
+    # Each job's bag is its own (bags/<stage>_<item>_<attempt>): a killed attempt's bag is
+    # kept and still opens; the resumed run records a new one.
+    bags = {p.name for p in (folder / 'bags').iterdir()}
+    assert {'evaluation_VAE5_0', 'policies_GAN9_0_0', 'baseline_baseline_0_0'} <= bags, bags
+    assert any(b.endswith('_0_1') for b in bags), bags  # the run the kill stopped
+    # The same numbers as the campaign before its jobs moved to Dask (issue 12), resumed or not.
+    assert campaign_results(folder) == json.loads(GOLDEN_TINY.read_text())
 
     # The report's tables hold this run's numbers.
     report = (folder / 'report' / 'report.md').read_text()

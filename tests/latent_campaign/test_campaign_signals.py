@@ -19,6 +19,7 @@ import time
 import pytest
 
 from latent_campaign.processes import executable_path
+from lp_testing import GOLDEN_TINY, campaign_results
 
 pytestmark = pytest.mark.slow
 
@@ -124,27 +125,15 @@ class Campaign:
         assert _survivors(pids) == [], {p: _stat(p) for p in _survivors(pids)}
         assert 'Traceback' not in out, out[-3000:]
         resume = [ln for ln in out.splitlines() if 'Resume with: campaign --profile tiny' in ln]
-        assert len(resume) == 1 and f'during {stage}' in resume[0], out[-2000:]
+        # Jobs of a later stage may run already (an evaluation whose model is trained): the
+        # line names every stage that was running ('during evaluation and policies (...)').
+        assert len(resume) == 1, out[-2000:]
+        during = re.search(r'during ([a-z_ ]+?)(?: \(|;)', resume[0])
+        assert during and stage in during.group(1).split(' and '), resume[0]
         entry = self.stages_status()[stage]
         assert entry['status'] == 'interrupted', entry
         assert entry['signal'] == signal.Signals(sig).name
         return entry
-
-
-def _results(folder: Path) -> dict:
-    """Every number the study keeps: metrics and learning curves (run.json) and the models'
-    final losses."""
-    out = {}
-    for f in sorted((folder / 'metrics').glob('*.json')):
-        if f.name != 'analysis.json':
-            out[f'metrics/{f.stem}'] = json.loads(f.read_text())['measures']
-    for f in sorted((folder / 'policies').glob('*/*/run.json')):
-        if not f.parent.parent.name.endswith('_paper_em'):
-            out[str(f.relative_to(folder))] = json.loads(f.read_text())
-    for f in sorted((folder / 'models').glob('*/spec.json')):
-        spec = json.loads(f.read_text())
-        out[str(f.relative_to(folder))] = (spec['final_losses'], spec.get('weights_sha256'))
-    return out
 
 
 def _moving(out: str, stage: str, unit: str) -> dict[str, list[int]]:
@@ -163,7 +152,10 @@ def reference(tmp_path_factory):
     run = Campaign(folder, env, stages=RESULT_STAGES)
     run.start()
     run.finish()
-    return _results(folder)
+    results = campaign_results(folder)
+    # The jobs on the embedded Dask cluster give the numbers of the campaign before them.
+    assert results == json.loads(GOLDEN_TINY.read_text())
+    return results
 
 
 def _env(domain_id: int, tmp: Path) -> dict:
@@ -208,7 +200,7 @@ def test_one_signal_stops_everything_and_the_rerun_completes(sig, reference, tmp
     assert all(v['status'] == 'done' for v in run.stages_status().values())
     resumed = _moving(run.output(), 'policies', 'iteration')
     assert key not in resumed or resumed[key][0] >= 2, resumed
-    assert _results(folder) == reference
+    assert campaign_results(folder) == reference
     replay = json.loads((folder / 'report' / 'replay.json').read_text())
     assert {r['status'] for r in replay['evaluations'] + replay['curves']} == {'ok'}, replay
 

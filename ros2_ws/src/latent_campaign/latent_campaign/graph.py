@@ -6,6 +6,8 @@ from __future__ import annotations
 import logging
 import os
 from pathlib import Path
+import signal
+import subprocess
 import threading
 import time
 
@@ -17,12 +19,15 @@ log = logging.getLogger(__name__)
 class Graph:
     """Start nodes with ``add()``; talk to them through ``client``; ``close()`` stops all."""
 
-    def __init__(self, namespace: str, domain_id: int, log_dir: Path):
+    def __init__(self, namespace: str, domain_id: int, log_dir: Path, stop=STOP,
+                 pass_fds: tuple[int, ...] = ()):
         import rclpy
         from rclpy.context import Context
         from rclpy.executors import MultiThreadedExecutor
 
         self.namespace = '/' + namespace.strip('/')
+        self.stop_request = stop  # .check() raises Interrupted: ends every wait on the graph
+        self.pass_fds = tuple(pass_fds)  # e.g. the domain id's lock (latent_campaign.jobs)
         self.domain_id = domain_id
         self.log_dir = Path(log_dir)
         self.log_dir.mkdir(parents=True, exist_ok=True)
@@ -52,7 +57,8 @@ class Graph:
         proc = NodeProcess(package, executable, params=params, env=self.env,
                            args=['--ros-args', '--params-file', str(params_file)]
                            if params_file else None,
-                           log_path=self.log_dir / f'{name}.log', namespace=ns)
+                           log_path=self.log_dir / f'{name}.log', namespace=ns,
+                           pass_fds=self.pass_fds)
         proc.start()
         self.procs[name] = proc
         log.info('started %s (pid %d): %s', name, proc.pid, ' '.join(proc.cmd))
@@ -63,7 +69,7 @@ class Graph:
         return proc.stop() if proc else None
 
     def check_alive(self) -> None:
-        STOP.check()  # a stop request ends every wait on the graph (Interrupted)
+        self.stop_request.check()  # a stop request ends every wait on the graph
         for name, p in self.procs.items():
             if not p.alive():
                 raise RuntimeError(f'node {name} exited with {p.proc.returncode}; last output:\n'
@@ -122,9 +128,20 @@ class Graph:
                 raise TimeoutError(f'goal did not finish within {timeout:.0f} s')
         return rfut.result().result
 
-    def close(self) -> None:
+    def close(self, timeout: float = 10.0) -> None:
+        """Stop every node at once (SIGINT to all, then SIGKILL to those still running after
+        ``timeout``): a graph's nodes shut down side by side, not one after the other."""
+        procs = [p for p in self.procs.values() if p.alive()]
+        for p in procs:
+            p.proc.send_signal(signal.SIGINT)
+        end = time.monotonic() + timeout
+        for p in procs:
+            try:
+                p.proc.wait(max(0.0, end - time.monotonic()))
+            except subprocess.TimeoutExpired:
+                pass
         for name in list(self.procs)[::-1]:
-            rc = self.stop(name)
+            rc = self.stop(name)  # the exit code; SIGKILL (and shm clean-up) if still running
             log.info('stopped %s (exit %s)', name, rc)
         self.executor.shutdown()
         self.node.destroy_node()

@@ -96,7 +96,8 @@ class NodeProcess:
     def __init__(self, package: str, executable: str, params: dict | None = None,
                  args: list[str] | None = None, env: dict | None = None,
                  log_path: Path | None = None, command: list[str] | None = None,
-                 namespace: str | None = None):
+                 namespace: str | None = None, pass_fds: tuple[int, ...] = ()):
+        self.pass_fds = tuple(pass_fds)
         self.package, self.executable = package, executable
         # ``command`` runs a tool script instead of an installed executable (test peers only).
         self.cmd = list(command) if command else [str(executable_path(package, executable))]
@@ -113,7 +114,7 @@ class NodeProcess:
     def start(self) -> 'NodeProcess':
         self._log = open(self.log_path, 'wb')
         self.proc = start_child(self.cmd, dds=True, env=self.env, stdout=self._log,
-                                stderr=subprocess.STDOUT)
+                                stderr=subprocess.STDOUT, pass_fds=self.pass_fds)
         return self
 
     @property
@@ -241,6 +242,7 @@ class Stopper:
         self.count = 0
         self.grace = 5.0
         self.on_hard_stop = None
+        self.on_request: list = []  # called on the stop thread first (e.g. tell the jobs)
         self._raise = False
         self._thread: threading.Thread | None = None
 
@@ -262,6 +264,11 @@ class Stopper:
 
     def _stop_on_request(self) -> None:
         self.event.wait()
+        for cb in list(self.on_request):
+            try:
+                cb()
+            except Exception as e:  # noqa: BLE001 - stopping anyway; say why
+                os.write(2, f'[campaign] stop notice failed: {e}\n'.encode())
         procs = started()
         killed = stop_children(procs, self.grace)
         os.write(2, f'[campaign] stopped {len(procs)} processes'.encode() + (

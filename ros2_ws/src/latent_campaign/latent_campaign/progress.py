@@ -308,9 +308,12 @@ class Board:
                                               refresh=False)
 
     def end_stage(self) -> None:
+        """Closes the stage bar and the lines of the stage's jobs (those of a later stage that
+        already run, e.g. an evaluation whose model is trained, stay)."""
         with self._lock:
-            for key in list(self.jobs):
-                self.job_end(key)
+            for key, j in list(self.jobs.items()):
+                if j.get('stage') in (None, self.stage_name):
+                    self.job_end(key)
             if self._stage_bar is not None:
                 self._stage_bar.close()
                 self._stage_bar = None
@@ -323,9 +326,11 @@ class Board:
                 self._overall = None
 
         # --- one line per running job ------------------------------------------------------------
-    def job_start(self, key: str, total: int, unit: str) -> None:
+    def job_start(self, key: str, total: int, unit: str, stage: str | None = None) -> None:
+        """``stage``: the job's own stage when it runs before the board reached it."""
         with self._lock:
-            self.jobs[key] = {'n': 0, 'total': total, 'unit': unit, 'text': '', 'shown': 0.0}
+            self.jobs[key] = {'n': 0, 'total': total, 'unit': unit, 'text': '', 'shown': 0.0,
+                              'stage': stage}
             if self.tty:
                 from tqdm import tqdm
                 used = {b.pos for b in self._bars.values()}
@@ -350,7 +355,7 @@ class Board:
             if now - j['shown'] >= self.interval or reached:
                 j['shown'] = now
                 count = f'{j["unit"]} {n}/{j["total"]} ' if j['total'] else ''
-                self.write(f'[progress] {self.stage_name}: {key} {count}{text} | '
+                self.write(f'[progress] {j["stage"] or self.stage_name}: {key} {count}{text} | '
                            f'{self._eta_text()}')
 
     def job_end(self, key: str) -> None:
@@ -376,10 +381,11 @@ class EpisodeJobs:
         self.workers, self.on_eta = max(1, workers), on_eta
         self._last: dict[str, tuple[float, int]] = {}
         self._lock = threading.RLock()  # feedback comes on the executor's threads
+        self.stage: str | None = None  # the board's line label when the stage runs early
 
     def start(self, key: str, iterations: int) -> None:
         with self._lock:
-            self.board.job_start(key, iterations, 'iteration')
+            self.board.job_start(key, iterations, 'iteration', stage=self.stage)
             self.eta()
 
     def feedback(self, key: str, f) -> None:

@@ -1,0 +1,438 @@
+"""The campaign's units of work as jobs that run on a Dask worker (latent_campaign.executor).
+
+Each job has explicit inputs (its arguments: the :class:`JobContext`, the item, the results of
+the jobs it depends on) and outputs (files in the campaign folder plus a small dict it returns):
+
+- :func:`dataset_job`     the demonstration data set (``build_demonstrations``)
+- :func:`model_job`       one generative model (``train_generative_model``; resumes from the
+                          checkpoint in its model folder when a retry starts it again)
+- :func:`evaluation_job`  one model scored by an ``evaluator`` node in a graph of its own
+- :func:`policy_job`      one EM policy run (model or baseline, seed) by an ``em_trainer``
+                          node in a graph of its own (resumes from the run's checkpoints)
+- :func:`showcase_job`    a stage's best episode executed as a motion on a simulator
+
+A job that needs a graph starts its own node processes on its worker (``yumi_sim``,
+``trajectory_generator``, ``evaluator`` / ``em_trainer`` and a ``bag_recorder``) under the
+namespace ``/<campaign>/<job>`` on a ROS_DOMAIN_ID of its own (:func:`domain_slot`), with
+LOCALHOST discovery; its bag is ``bags/<stage>_<item>_<k>`` (k: the attempt) in the campaign
+folder.  Progress goes to the client as Dask events (:func:`emit`); a stop request of the client
+is a file in the campaign folder that every job polls (:class:`JobStop`).
+"""
+from __future__ import annotations
+
+from contextlib import contextmanager
+from dataclasses import dataclass
+import errno
+import fcntl
+import os
+from pathlib import Path
+import subprocess
+import time
+
+from latent_campaign.processes import (
+    STOP,
+    Interrupted,
+    executable_path,
+    share_file,
+    start_child,
+    stop_children,
+)
+from latent_campaign.profiles import Profile
+from latent_policy_common.files import read_json, write_json
+
+EVAL_TOPICS = ('evaluation_samples', 'metrics', 'model_info')
+POLICY_TOPICS = ('episodes', 'joint_states', 'camera/image_raw', 'camera/camera_info',
+                 'model_info')
+SHOWCASE_TOPICS = ('joint_states', 'camera/image_raw', 'camera/camera_info')
+# ROS 2 on Linux: domain ids 0..232 map to distinct DDS ports; 0 is everyone's default.
+DOMAIN_MIN, DOMAIN_MAX = 1, 232
+
+
+class JobError(RuntimeError):
+    """A job failed for a reason of its own (not a lost worker): the stage fails with it."""
+
+
+@dataclass(frozen=True)
+class JobContext:
+    """What every job of one campaign run needs (picklable: it travels to the workers)."""
+    folder: str          # the campaign folder, absolute: shared by every worker
+    profile: Profile
+    device: str
+    name: str            # the campaign's ROS namespace
+    domain_base: int     # first ROS_DOMAIN_ID the domain allocator tries
+    run_token: str       # this run of the campaign (stop file, event topic)
+    grace: float = 5.0
+
+    @property
+    def root(self) -> Path:
+        return Path(self.folder)
+
+    @property
+    def stop_path(self) -> Path:
+        return self.root / f'.stop-{self.run_token}'
+
+    @property
+    def topic(self) -> str:
+        return f'lp-campaign-{self.run_token}'
+
+
+# --- stop, progress ------------------------------------------------------------------------
+class JobStop:
+    """The job's stop: the client's stop file (or a signal to this worker process itself)."""
+
+    def __init__(self, ctx: JobContext):
+        self.path = ctx.stop_path
+        self.signal_name = 'SIGINT'
+        self.grace = ctx.grace
+
+    @property
+    def requested(self) -> bool:
+        return STOP.requested or self.path.exists()
+
+    def check(self) -> None:
+        if self.requested:
+            raise Interrupted(self.signal_name)
+
+
+_WORKER = None  # this process's Dask worker, for events sent from the graph's threads
+
+
+def emit(ctx: JobContext, **msg) -> None:
+    """A progress event to the client (``Client.subscribe_topic``), from any thread of the job
+    (rclpy's feedback callbacks run on the graph's executor); outside a worker: none."""
+    global _WORKER
+    try:
+        from distributed import get_worker
+        _WORKER = get_worker()
+    except (ImportError, ValueError):
+        pass
+    if _WORKER is not None:
+        _WORKER.log_event(ctx.topic, msg)
+
+
+# --- domain ids ------------------------------------------------------------------------------
+def lock_dir() -> Path:
+    d = Path(os.environ.get('LP_DOMAIN_LOCK_DIR', '/tmp/lp-ros-domains'))
+    d.mkdir(parents=True, exist_ok=True)
+    return d
+
+
+@contextmanager
+def domain_slot(base: int):
+    """A ROS_DOMAIN_ID no other job on this host holds: ``base``, ``base + 1``, ... (wrapping
+    within 1..232), each held by an exclusive ``flock`` on ``<lock dir>/<id>.lock`` (default
+    /tmp/lp-ros-domains; LP_DOMAIN_LOCK_DIR).  The lock goes with its holders: the job's node
+    processes inherit the locked file, so an id is free again only when the job and every node
+    it started have exited (a SIGKILLed worker's orphaned nodes keep it until they are gone).
+    Yields (domain id, the locked fd to pass to children)."""
+    span = DOMAIN_MAX - DOMAIN_MIN + 1
+    d = lock_dir()
+    for k in range(span):
+        dom = DOMAIN_MIN + (base - DOMAIN_MIN + k) % span
+        fd = os.open(d / f'{dom}.lock', os.O_RDWR | os.O_CREAT, 0o666)
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError as e:
+            os.close(fd)
+            if e.errno in (errno.EWOULDBLOCK, errno.EACCES):
+                continue
+            raise
+        os.ftruncate(fd, 0)
+        os.write(fd, f'{os.getpid()}\n'.encode())
+        try:
+            yield dom, fd
+        finally:
+            os.close(fd)
+        return
+    raise JobError(f'no free ROS domain id on this host ({span} held, see {d})')
+
+
+# --- CLI children ------------------------------------------------------------------------------
+def run_cli(ctx: JobContext, stop: JobStop, package: str, exe: str, args: list[str],
+            log_name: str, on_poll=None) -> None:
+    """Run an installed CLI (own process group, PR_SET_PDEATHSIG) into logs/<log_name>.log;
+    ``on_poll()`` every 0.5 s.  A stop stops it (SIGINT, SIGKILL after the grace period) and
+    raises Interrupted; a non-zero exit raises JobError with the log's tail."""
+    stop.check()
+    logs = ctx.root / 'logs'
+    logs.mkdir(exist_ok=True)
+    cmd = [str(executable_path(package, exe))] + args
+    with open(logs / f'{log_name}.log', 'ab') as out:
+        out.write(f'$ {" ".join(cmd)}\n'.encode())
+        out.flush()
+        proc = start_child(cmd, stdout=out, stderr=subprocess.STDOUT)
+        try:
+            while True:
+                try:
+                    rc = proc.wait(0.5)
+                    break
+                except subprocess.TimeoutExpired:
+                    if on_poll is not None:
+                        on_poll()
+                    stop.check()
+        except BaseException:
+            stop_children([proc], stop.grace)
+            raise
+    if rc != 0:
+        stop.check()  # stopped by the signal: interrupted, not failed
+        tail = (logs / f'{log_name}.log').read_text(errors='replace')[-1500:]
+        raise JobError(f'{exe} exited with {rc}:\n{tail}')
+
+
+def _interruptible(fn):
+    """A job stopped by the client's stop returns {'interrupted': ...} (not an exception:
+    Dask would retry it)."""
+    import functools
+
+    @functools.wraps(fn)
+    def wrapper(ctx, *args, **kw):
+        try:
+            return fn(ctx, *args, **kw)
+        except Interrupted as e:
+            return {'interrupted': str(e)}
+    return wrapper
+
+
+# --- jobs ----------------------------------------------------------------------------------------
+@_interruptible
+def dataset_job(ctx: JobContext) -> dict:
+    p, out = ctx.profile, ctx.root / 'dataset'
+    if (out / 'metadata.json').is_file():
+        meta = read_json(out / 'metadata.json')
+        if meta.get('size') == p.dataset_size and meta.get('seed') == p.seed:
+            return {'size': meta['size']}
+        raise JobError(f'{out} holds another data set (size {meta.get("size")})')
+    emit(ctx, ev='start', stage='dataset', key='dataset', total=0, unit='')
+    run_cli(ctx, JobStop(ctx), 'yumi_sim_bridge', 'build_demonstrations',
+            ['--output', str(out), '--size', str(p.dataset_size), '--seed', str(p.seed),
+             '--no-progress'], 'dataset')
+    return {'size': p.dataset_size}
+
+
+@_interruptible
+def model_job(ctx: JobContext, model_id: str, epochs: int, _dataset=None) -> dict:
+    from latent_campaign.progress import TrainingLogTail
+    p, models = ctx.profile, ctx.root / 'models'
+    if (models / model_id / 'spec.json').is_file():
+        return {'model_id': model_id}
+    log = TrainingLogTail(models / model_id / 'training_log.csv')
+    emit(ctx, ev='start', stage='models', key=model_id, total=epochs, unit='epoch')
+    t0, trained = time.monotonic(), [0.0]
+
+    def poll() -> None:
+        for row in log.rows():
+            trained[0] += float(row['seconds'])
+            loss = ('loss', 'kl') if 'loss' in row else ('g_loss', 'd_real')
+            emit(ctx, ev='epoch', stage='models', key=model_id, epoch=int(row['epoch']),
+                 seconds=float(row['seconds']),
+                 text=' '.join(f'{k} {float(row[k]):.4g}' for k in loss))
+
+    run_cli(ctx, JobStop(ctx), 'generative_models', 'train_generative_model',
+            ['--dataset', str(ctx.root / 'dataset'), '--model', model_id,
+             '--output', str(models), '--profile', p.train_config,
+             '--epochs', str(epochs), '--seed', str(p.seed),
+             '--device', ctx.device, '--threads', '1', '--no-progress'],
+            f'train_{model_id}', on_poll=poll)
+    poll()
+    return {'model_id': model_id, 'start_seconds': time.monotonic() - t0 - trained[0]}
+
+
+def new_bag(root: Path, name: str) -> Path:
+    """bags/<name>_<k>, a fresh one per attempt: a killed attempt's bag stays as it was."""
+    bags = root / 'bags'
+    bags.mkdir(exist_ok=True)
+    k = 0
+    while (bags / f'{name}_{k}').exists():
+        k += 1
+    return bags / f'{name}_{k}'
+
+
+@contextmanager
+def job_graph(ctx: JobContext, job: str, stop: JobStop, nodes: tuple[str, ...]):
+    """A graph of its own for one job: the nodes in ``nodes`` (of 'yumi_sim',
+    'trajectory_generator', 'evaluator', 'em_trainer') on a domain id of its own, namespace
+    /<campaign>/<job>; node logs in logs/<job>/.  Stopped (SIGINT, SIGKILL after the grace
+    period) when the job ends, however it ends."""
+    from latent_campaign.graph import Graph
+    p = ctx.profile
+    results = {'results_root': ctx.folder}
+    specs = {
+        'yumi_sim': ('yumi_sim_bridge', 'yumi_sim',
+                     {'execution_mode': p.execution_mode, 'seed': p.seed},
+                     share_file('yumi_sim_bridge', 'config/yumi_sim.yaml')),
+        'trajectory_generator': ('generative_models', 'trajectory_generator',
+                                 {'models_dir': str(ctx.root / 'models'),
+                                  'device': ctx.device}, None),
+        'evaluator': ('evaluator', 'evaluator', {**results, 'overwrite_results': True}, None),
+        'em_trainer': ('em_trainer', 'em_trainer', {'device': ctx.device, **results}, None),
+    }
+    with domain_slot(ctx.domain_base) as (dom, fd):
+        emit(ctx, ev='domain', job=job, domain_id=dom, host=os.uname().nodename,
+             pid=os.getpid(), t=time.time())
+        g = Graph(f'{ctx.name}/{job}', dom, ctx.root / 'logs' / job, stop=stop, pass_fds=(fd,))
+        t0 = time.monotonic()
+        try:
+            for n in nodes:
+                pkg, exe, params, pfile = specs[n]
+                g.add(n, pkg, exe, params, params_file=pfile)
+            yield g
+        finally:
+            t1 = time.monotonic()
+            g.close()
+            emit(ctx, ev='graph_times', job=job, open_s=t1 - t0,
+                 close_s=time.monotonic() - t1)
+            emit(ctx, ev='domain_free', job=job, domain_id=dom, host=os.uname().nodename,
+                 t=time.time())
+
+
+def record(ctx: JobContext, g, bag_name: str, topics) -> Path:
+    bag = new_bag(ctx.root, bag_name)
+    g.add('bag_recorder', 'latent_campaign', 'bag_recorder',
+          {'bag_path': str(bag), 'split_seconds': 2.0, 'topics': '[' + ','.join(topics) + ']'})
+    names = [g.node.resolve_topic_name(t) for t in topics]
+    end = time.monotonic() + 60.0
+    while time.monotonic() < end:
+        g.check_alive()
+        missing = [t for t in names if g.node.get_publishers_info_by_topic(t) and not any(
+            i.node_name == 'bag_recorder' for i in g.node.get_subscriptions_info_by_topic(t))]
+        if not missing:
+            time.sleep(0.3)  # matching completes shortly after discovery
+            emit(ctx, ev='graph_up', job=bag_name, t=time.time())
+            return bag
+        time.sleep(0.1)
+    raise JobError(f'the bag recorder did not subscribe to {missing} within 60 s')
+
+
+def stop_recording(g) -> None:
+    time.sleep(0.5)  # the last messages reach the recorder
+    g.stop('bag_recorder')
+
+
+@_interruptible
+def evaluation_job(ctx: JobContext, model_id: str, _model=None) -> dict:
+    from latent_policy_msgs.action import EvaluateModel
+    p, stop = ctx.profile, JobStop(ctx)
+    if (ctx.root / 'metrics' / f'{model_id}.json').is_file():
+        return {'model_id': model_id}
+    emit(ctx, ev='start', stage='evaluation', key=model_id, total=0, unit='')
+    t0 = time.monotonic()
+    job = f'evaluation_{model_id}'
+    with job_graph(ctx, job, stop, ('yumi_sim', 'trajectory_generator', 'evaluator')) as g:
+        client = g.action_client(EvaluateModel, 'evaluate_model')
+        g.wait_for_action(client, 120.0)
+        bag = record(ctx, g, job, EVAL_TOPICS)
+        goal = EvaluateModel.Goal(
+            model_id=model_id, seed=p.seed, dataset_path=str(ctx.root / 'dataset'),
+            output_dir=str(ctx.root / 'metrics'), gamma=p.gamma,
+            num_interventions=p.num_interventions,
+            samples_per_intervention=p.samples_per_intervention, resamples=p.resamples,
+            permutations=p.permutations, eta=p.eta, l3_anchors=p.l3_anchors,
+            l3_points=p.l3_points, l3_train=p.l3_train, l3_epsilon=p.l3_epsilon,
+            pr_samples=p.pr_samples, pr_k=p.pr_k)
+        res = g.run_action(client, goal, feedback=lambda f: emit(
+            ctx, ev='progress', stage='evaluation', key=model_id, n=0,
+            text=f'{f.stage} {f.progress:.0%}'))
+        if res.status != EvaluateModel.Result.STATUS_OK:
+            raise JobError(f'evaluation of {model_id} failed: {res.message}')
+        stop_recording(g)
+    return {'model_id': model_id, 'bag': bag.name, 'seconds': time.monotonic() - t0}
+
+
+@_interruptible
+def policy_job(ctx: JobContext, stage: str, model_id: str, method: str, seed: int,
+               iterations: int, em_config: str = '', _model=None) -> dict:
+    """One policy run; writes policies/<run name>/<seed>/run.json and returns it with the
+    run's best episode (for the stage's showcase)."""
+    import threading
+
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+
+    from latent_policy_msgs.action import TrainPolicy
+    from latent_policy_msgs.msg import Episode
+    p, stop = ctx.profile, JobStop(ctx)
+    run_name = model_id + (f'_{em_config}_em' if em_config else '')
+    key = f'{run_name}/{seed}'
+    out = ctx.root / 'policies' / run_name / str(seed)
+    if (out / 'run.json').is_file():
+        return {'key': key, 'run': read_json(out / 'run.json'), 'best': {}}
+    emit(ctx, ev='start', stage=stage, key=key, total=iterations, unit='iteration')
+    job = f'{stage}_{run_name}_{seed}'
+    best: dict = {}
+    lock = threading.Lock()
+
+    def on_episode(ep):
+        with lock:
+            if ep.reward > best.get('reward', -1.0):
+                best.update(reward=float(ep.reward), scene_seed=int(ep.scene_seed),
+                            run_id=ep.run_id, trajectory=[float(x) for x in ep.trajectory.data],
+                            task_state=[ep.task_state.x, ep.task_state.y, ep.task_state.theta])
+
+    with job_graph(ctx, job, stop, ('yumi_sim', 'trajectory_generator', 'em_trainer')) as g:
+        client = g.action_client(TrainPolicy, 'train_policy')
+        g.wait_for_action(client, 120.0)
+        bag = record(ctx, g, job, POLICY_TOPICS)
+        sub = g.node.create_subscription(Episode, 'episodes', on_episode, QoSProfile(
+            depth=1000, reliability=ReliabilityPolicy.RELIABLE))
+        goal = TrainPolicy.Goal(method=method, model_id='' if method != 'latent' else model_id,
+                                seed=seed, iterations=iterations, batch_size=p.em_batch_size,
+                                reward_target=p.reward_target, output_dir=str(out),
+                                em_config=em_config)
+        res = g.run_action(client, goal, feedback=lambda f: emit(
+            ctx, ev='episodes', stage=stage, key=key, iteration=int(f.iteration),
+            episodes=int(f.episodes), mean_reward=float(f.mean_reward), t=time.time()))
+        if res.status != TrainPolicy.Result.STATUS_OK:
+            raise JobError(f'policy training {key} failed: {res.message}')
+        run = {'model_id': model_id, 'method': method, 'seed': seed,
+               'em_config': em_config or 'tuned',
+               'max_average_reward': res.max_average_reward,
+               'mean_rewards': list(res.mean_rewards),
+               'success_rates': list(res.success_rates),
+               'episodes': [int(e) for e in res.episodes],
+               'episodes_to_target': int(res.episodes_to_target),
+               'reward_target': p.reward_target}
+        write_json(out / 'run.json', run)
+        stop_recording(g)
+        g.node.destroy_subscription(sub)
+    with lock:
+        return {'key': key, 'run': run, 'best': dict(best), 'bag': bag.name}
+
+
+@_interruptible
+def showcase_job(ctx: JobContext, stage: str, best: dict) -> dict:
+    """The stage's best episode as a robot would show it, into bags/<stage>_showcase_<k>: the
+    scene's camera image (640 x 480), then its trajectory as a motion (a joint state per
+    0.1 s)."""
+    from latent_policy_common import contracts
+    from latent_policy_common.conversions import to_float64_list
+    from latent_policy_msgs.srv import ExecuteTrajectories, ResetScene
+    if 'trajectory' not in best:
+        return {}
+    stop = JobStop(ctx)
+    job = f'{stage}_showcase'
+    with job_graph(ctx, job, stop, ('yumi_sim',)) as g:
+        reset = g.node.create_client(ResetScene, 'reset_scene')
+        execute = g.node.create_client(ExecuteTrajectories, 'execute_trajectories')
+        g.wait_for_service(reset)
+        record(ctx, g, job, SHOWCASE_TOPICS)
+        r = g.call(reset, ResetScene.Request(seed=best['scene_seed'], publish_image=True,
+                                             image_width=640, image_height=480))
+        if r.status != 0:
+            raise JobError(f'showcase reset failed: {r.message}')
+        e = g.call(execute, ExecuteTrajectories.Request(
+            num_trajectories=1, num_joints=contracts.NUM_JOINTS, num_steps=contracts.NUM_STEPS,
+            trajectories=best['trajectory'], task_states=to_float64_list(best['task_state']),
+            as_motion=True), timeout=60.0)
+        if e.status != 0:
+            raise JobError(f'showcase motion failed: {e.message}')
+        stop_recording(g)
+    return {'run_id': best['run_id'], 'scene_seed': int(best['scene_seed']),
+            'reward': float(e.rewards[0])}
+
+
+def shared_folder_probe(path: str, token: str) -> str:
+    """Run on every worker: the token the client wrote into the campaign folder, as read here
+    ('' when the file is not there)."""
+    try:
+        return Path(path).read_text()
+    except OSError:
+        return ''

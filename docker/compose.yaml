@@ -31,6 +31,31 @@ services:
     <<: *node
     command: ["ros2", "run", "latent_campaign", "bag_recorder", "--ros-args", "-r", "__ns:=/lp",
               "-p", "bag_path:=/opt/latent_policy/runs/docker/bags/graph"]
+  # The campaign's jobs on a Dask cluster (issue 12): one scheduler and N workers on loopback
+  # (host networking, one machine; on several machines give --host the machine's address and
+  # share ./runs).  Each job starts its own nodes in its worker's container with a domain id of
+  # its own: the domain-id locks live in a volume every worker shares (lp-domains).
+  #   docker compose -f docker/compose.yaml --profile cluster up --scale dask_worker=4
+  #   docker compose -f docker/compose.yaml run --rm campaign
+  dask_scheduler:
+    <<: *node
+    command: ["dask", "scheduler", "--host", "127.0.0.1", "--port", "8786", "--no-dashboard"]
+    profiles: ["cluster"]
+  dask_worker:
+    <<: *node
+    command: ["dask", "worker", "tcp://127.0.0.1:8786", "--host", "127.0.0.1", "--nthreads",
+              "1", "--no-dashboard", "--memory-limit", "0"]
+    volumes:
+      - ../runs:/opt/latent_policy/runs
+      - lp-domains:/tmp/lp-ros-domains
+    depends_on: [dask_scheduler]
+    profiles: ["cluster"]
+  campaign:
+    <<: *node
+    command: ["ros2", "run", "latent_campaign", "campaign", "--profile", "quick", "--output",
+              "/opt/latent_policy/runs/quick", "--scheduler", "tcp://127.0.0.1:8786"]
+    depends_on: [dask_worker]
+    profiles: ["cluster"]
   # The deployed policy (issue 11) as a managed node on the controller topic, with the bundle's
   # generator in-process; a bundle comes from `export_policy` (README "Deploying a trained policy").
   visuomotor_policy:
@@ -45,3 +70,6 @@ services:
               "/opt/latent_policy/runs/quick/policies/VAE5/0", "--trials", "50", "--output",
               "/opt/latent_policy/runs/docker/deploy"]
     profiles: ["deploy"]
+
+volumes:
+  lp-domains:

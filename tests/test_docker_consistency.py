@@ -4,7 +4,9 @@
   resolves system dependencies with rosdep from the package.xml files;
 - every pip pin of the image is the project's pin (requirements.txt);
 - every compose service runs `ros2 run <pkg> <exe>` for an executable the package declares, and
-  the graph's four nodes each have a service.
+  the graph's four nodes each have a service;
+- the Dask services (issue 12) run the pinned `dask` CLI on loopback: a scheduler, a scalable
+  worker that shares the domain-id locks and the campaign folder, and a campaign on it.
 """
 from __future__ import annotations
 
@@ -71,6 +73,8 @@ def test_compose_services_name_existing_executables():
     seen = set()
     for name, svc in services.items():
         cmd = svc['command']
+        if cmd[0] == 'dask':
+            continue  # test_compose_dask_cluster
         assert cmd[:2] == ['ros2', 'run'], name
         pkg, exe = cmd[2], cmd[3]
         assert exe in console_scripts(pkg), f'{name}: {pkg} has no executable {exe}'
@@ -78,3 +82,26 @@ def test_compose_services_name_existing_executables():
         seen.add(exe)
     assert {'yumi_sim', 'trajectory_generator', 'evaluator', 'em_trainer',
             'visuomotor_policy', 'deploy'} <= seen
+
+
+def test_compose_dask_cluster():
+    compose = yaml.safe_load((ROOT / 'docker' / 'compose.yaml').read_text())
+    services = compose['services']
+    sched, worker = services['dask_scheduler'], services['dask_worker']
+    assert sched['command'][:2] == ['dask', 'scheduler'] and worker['command'][:2] == [
+        'dask', 'worker']
+    port = sched['command'][sched['command'].index('--port') + 1]
+    for svc in (sched, worker):
+        cmd = svc['command']
+        assert cmd[cmd.index('--host') + 1] == '127.0.0.1' and '--no-dashboard' in cmd, cmd
+        assert svc.get('network_mode') == 'host' and svc.get('ipc') == 'host'
+    assert f'tcp://127.0.0.1:{port}' in worker['command']
+    assert 'container_name' not in worker  # scalable: docker compose up --scale dask_worker=N
+    volumes = ' '.join(worker['volumes'])
+    assert '../runs:/opt/latent_policy/runs' in volumes and ':/tmp/lp-ros-domains' in volumes
+    camp = services['campaign']['command']
+    assert camp[:4] == ['ros2', 'run', 'latent_campaign', 'campaign']
+    assert camp[camp.index('--scheduler') + 1] == f'tcp://127.0.0.1:{port}'
+    assert camp[camp.index('--output') + 1].startswith('/opt/latent_policy/runs/')
+    docker = pins(ROOT / 'docker' / 'requirements-docker.txt')
+    assert {'dask', 'distributed'} <= set(docker)

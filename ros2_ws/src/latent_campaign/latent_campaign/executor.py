@@ -26,7 +26,6 @@ def _quiet() -> None:
     """Dask's own log lines (worker start/stop, a lost worker) stay out of the campaign's
     output; workers started from here inherit it through the environment."""
     os.environ.setdefault('DASK_LOGGING__DISTRIBUTED', 'error')
-    os.environ.setdefault('DASK_DISTRIBUTED__WORKER__DAEMON', 'False')
     import logging
     for name in ('distributed', 'tornado', 'asyncio'):
         logging.getLogger(name).setLevel(logging.CRITICAL)

@@ -303,8 +303,26 @@ def record(ctx: JobContext, g, bag_name: str, topics) -> Path:
     raise JobError(f'the bag recorder did not subscribe to {missing} within 60 s')
 
 
-def stop_recording(g) -> None:
-    time.sleep(0.5)  # the last messages reach the recorder
+def stop_recording(g, topic: str = '', count: int = 0, timeout: float = 30.0) -> None:
+    """Stop the job's recorder once it holds ``count`` messages of ``topic`` (what this job
+    saw published): a recorder busy writing camera images lags its publishers, and a SIGINT
+    would drop what it has not taken yet.  Without ``topic``: after 0.5 s."""
+    from std_srvs.srv import Trigger
+    time.sleep(0.5)
+    if topic:
+        name = g.node.resolve_topic_name(topic)
+        client = g.node.create_client(Trigger, 'bag_recorder/flush')
+        try:
+            g.wait_for_service(client, 30.0)
+            end = time.monotonic() + timeout
+            while time.monotonic() < end:
+                msg = g.call(client, Trigger.Request(), timeout=30.0).message
+                got = dict(kv.split('=', 1) for kv in msg.partition('; ')[2].split() if '=' in kv)
+                if int(got.get(name, 0)) >= count:
+                    break
+                time.sleep(0.2)
+        finally:
+            g.node.destroy_client(client)
     g.stop('bag_recorder')
 
 
@@ -360,8 +378,11 @@ def policy_job(ctx: JobContext, stage: str, model_id: str, method: str, seed: in
     best: dict = {}
     lock = threading.Lock()
 
+    seen: dict[int, set[int]] = {}  # iteration -> episode indices this job received
+
     def on_episode(ep):
         with lock:
+            seen.setdefault(int(ep.iteration), set()).add(int(ep.index))
             if ep.reward > best.get('reward', -1.0):
                 best.update(reward=float(ep.reward), scene_seed=int(ep.scene_seed),
                             run_id=ep.run_id, trajectory=[float(x) for x in ep.trajectory.data],
@@ -391,7 +412,20 @@ def policy_job(ctx: JobContext, stage: str, model_id: str, method: str, seed: in
                'episodes_to_target': int(res.episodes_to_target),
                'reward_target': p.reward_target}
         write_json(out / 'run.json', run)
-        stop_recording(g)
+        # The result can come before the last iteration's episodes reached the subscribers:
+        # the bag is closed once this job has them all (the recorder subscribes the same way).
+        last = len(run['episodes']) - 1
+        size = run['episodes'][-1] - (run['episodes'][-2] if last else 0)
+        end = time.monotonic() + 30.0
+        while time.monotonic() < end:
+            with lock:
+                if len(seen.get(last, ())) >= size:
+                    break
+            g.check_alive()
+            time.sleep(0.1)
+        with lock:
+            episodes = sum(len(v) for v in seen.values())
+        stop_recording(g, 'episodes', episodes)
         g.node.destroy_subscription(sub)
     with lock:
         return {'key': key, 'run': run, 'best': dict(best), 'bag': bag.name}

@@ -7,7 +7,8 @@ when every publisher is), and writes splits every ``split_seconds`` (see bags.py
 
 Parameters: bag_path (read-only), topics (names, relative ones resolved in the node's
 namespace; empty = every topic of the namespace), split_seconds.
-Services: ~/flush (std_srvs/Trigger) closes the current split now.
+Services: ~/flush (std_srvs/Trigger) closes the current split now; its message is
+'<n> messages in <bag>; <topic>=<count> ...' (the counts per topic so far).
 """
 from __future__ import annotations
 
@@ -44,6 +45,7 @@ class BagRecorder(Node):
         self.lock = threading.Lock()
         self.writer = SplitBagWriter(self.bag_path)
         self.subs = {}
+        self.counts: dict[str, int] = {}
         self.create_timer(0.25, self.discover)
         self.create_timer(float(split_s), self.flush)
         self.create_service(Trigger, '~/flush', self.on_flush)
@@ -88,6 +90,7 @@ class BagRecorder(Node):
     def on_message(self, topic: str, data: bytes) -> None:
         with self.lock:
             self.writer.write(topic, self.get_clock().now().nanoseconds, data)
+            self.counts[topic] = self.counts.get(topic, 0) + 1
 
     def flush(self) -> None:
         with self.lock:
@@ -96,7 +99,9 @@ class BagRecorder(Node):
     def on_flush(self, request, response):
         self.flush()
         response.success = True
-        response.message = f'{self.writer.message_count} messages in {self.bag_path}'
+        with self.lock:
+            counts = ' '.join(f'{t}={n}' for t, n in sorted(self.counts.items()))
+        response.message = f'{self.writer.message_count} messages in {self.bag_path}; {counts}'
         return response
 
     def close(self) -> None:

@@ -39,12 +39,13 @@ services:
   #   docker compose -f docker/compose.yaml run --rm campaign
   dask_scheduler:
     <<: *node
-    command: ["dask", "scheduler", "--host", "127.0.0.1", "--port", "8786", "--no-dashboard"]
+    command: ["dask", "scheduler", "--host", "127.0.0.1", "--port", "8786", "--no-dashboard",
+              "--dashboard-address", "127.0.0.1:0"]
     profiles: ["cluster"]
   dask_worker:
     <<: *node
     command: ["dask", "worker", "tcp://127.0.0.1:8786", "--host", "127.0.0.1", "--nthreads",
-              "1", "--no-dashboard", "--memory-limit", "0"]
+              "1", "--no-dashboard", "--dashboard-address", "127.0.0.1:0", "--memory-limit", "0"]
     volumes:
       - ../runs:/opt/latent_policy/runs
       - lp-domains:/tmp/lp-ros-domains

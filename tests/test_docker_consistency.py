@@ -94,6 +94,8 @@ def test_compose_dask_cluster():
     for svc in (sched, worker):
         cmd = svc['command']
         assert cmd[cmd.index('--host') + 1] == '127.0.0.1' and '--no-dashboard' in cmd, cmd
+        # The HTTP server (health, metrics) runs without the dashboard too: on loopback.
+        assert cmd[cmd.index('--dashboard-address') + 1].startswith('127.0.0.1:'), cmd
         assert svc.get('network_mode') == 'host' and svc.get('ipc') == 'host'
     assert f'tcp://127.0.0.1:{port}' in worker['command']
     assert 'container_name' not in worker  # scalable: docker compose up --scale dask_worker=N

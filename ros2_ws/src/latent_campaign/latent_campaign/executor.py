@@ -43,10 +43,20 @@ class Executor:
         if scheduler:
             self.client = Client(scheduler, timeout='30s')
         else:
-            self.cluster = LocalCluster(host=LOOPBACK, n_workers=max(1, jobs),
-                                        threads_per_worker=1, processes=True,
-                                        dashboard_address=None, memory_limit=0,
-                                        resources={'GPU': 1} if gpu else None)
+            # The workers are started with SIGINT ignored (inherited through exec): a terminal's
+            # Ctrl-C reaches the whole process group, and the campaign stops its jobs itself
+            # (the stop file, then closing the cluster); their own children get the default
+            # back (processes.start_child).  A Ctrl-C within the second the start takes is
+            # not seen.
+            import signal
+            before = signal.signal(signal.SIGINT, signal.SIG_IGN)
+            try:
+                self.cluster = LocalCluster(host=LOOPBACK, n_workers=max(1, jobs),
+                                            threads_per_worker=1, processes=True,
+                                            dashboard_address=None, memory_limit=0,
+                                            resources={'GPU': 1} if gpu else None)
+            finally:
+                signal.signal(signal.SIGINT, before)
             self.client = Client(self.cluster)
         self.scheduler = self.client.scheduler.address
 
@@ -106,3 +116,34 @@ class Executor:
         finally:
             if self.cluster is not None:
                 self.cluster.close(timeout=20)
+                _reap_children(15.0)
+
+
+def _reap_children(timeout: float) -> None:
+    """After the embedded cluster: the multiprocessing resource tracker it started is stopped
+    and every child process has exited (a campaign leaves no process behind)."""
+    try:
+        from multiprocessing import resource_tracker
+        resource_tracker._resource_tracker._stop()  # noqa: SLF001 - stdlib's own clean-up
+    except Exception:  # noqa: BLE001 - not started, or another Python
+        pass
+    end = time.monotonic() + timeout
+    me = os.getpid()
+    while time.monotonic() < end:
+        kids = []
+        for task in Path(f'/proc/{me}/task').iterdir():
+            try:
+                kids += (task / 'children').read_text().split()
+            except OSError:
+                pass
+        live = [k for k in kids if _state(int(k)) not in ('Z', '')]
+        if not live:
+            return
+        time.sleep(0.1)
+
+
+def _state(pid: int) -> str:
+    try:
+        return Path(f'/proc/{pid}/stat').read_text().rsplit(')', 1)[1].split()[0]
+    except (OSError, IndexError):
+        return ''

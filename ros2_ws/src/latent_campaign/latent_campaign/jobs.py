@@ -187,6 +187,7 @@ def _interruptible(fn):
     @functools.wraps(fn)
     def wrapper(ctx, *args, **kw):
         try:
+            JobStop(ctx).check()  # a stopping campaign starts nothing (a rescheduled job)
             return fn(ctx, *args, **kw)
         except Interrupted as e:
             return {'interrupted': str(e)}
@@ -303,6 +304,29 @@ def record(ctx: JobContext, g, bag_name: str, topics) -> Path:
     raise JobError(f'the bag recorder did not subscribe to {missing} within 60 s')
 
 
+def catch_up_recorder(g, topic: str, count: int, timeout: float) -> None:
+    """On a stop: give the recorder up to ``timeout`` s to take the ``count`` messages of
+    ``topic`` the job saw, before the graph's SIGINT (no stop checks: the stop is under way)."""
+    from std_srvs.srv import Trigger
+    name = g.node.resolve_topic_name(topic)
+    client = g.node.create_client(Trigger, 'bag_recorder/flush')
+    end = time.monotonic() + timeout
+    try:
+        if not client.wait_for_service(timeout_sec=timeout):
+            return
+        while time.monotonic() < end:
+            msg = g.call(client, Trigger.Request(), timeout=max(0.5, end - time.monotonic()))
+            got = dict(kv.split('=', 1) for kv in msg.message.partition('; ')[2].split()
+                       if '=' in kv)
+            if int(got.get(name, 0)) >= count:
+                return
+            time.sleep(0.2)
+    except (TimeoutError, RuntimeError):
+        pass
+    finally:
+        g.node.destroy_client(client)
+
+
 def stop_recording(g, topic: str = '', count: int = 0, timeout: float = 30.0) -> None:
     """Stop the job's recorder once it holds ``count`` messages of ``topic`` (what this job
     saw published): a recorder busy writing camera images lags its publishers, and a SIGINT
@@ -398,9 +422,15 @@ def policy_job(ctx: JobContext, stage: str, model_id: str, method: str, seed: in
                                 seed=seed, iterations=iterations, batch_size=p.em_batch_size,
                                 reward_target=p.reward_target, output_dir=str(out),
                                 em_config=em_config)
-        res = g.run_action(client, goal, feedback=lambda f: emit(
-            ctx, ev='episodes', stage=stage, key=key, iteration=int(f.iteration),
-            episodes=int(f.episodes), mean_reward=float(f.mean_reward), t=time.time()))
+        try:
+            res = g.run_action(client, goal, feedback=lambda f: emit(
+                ctx, ev='episodes', stage=stage, key=key, iteration=int(f.iteration),
+                episodes=int(f.episodes), mean_reward=float(f.mean_reward), t=time.time()))
+        except Interrupted:  # the bag keeps every episode this attempt published
+            with lock:
+                episodes = sum(len(v) for v in seen.values())
+            catch_up_recorder(g, 'episodes', episodes, stop.grace)
+            raise
         if res.status != TrainPolicy.Result.STATUS_OK:
             raise JobError(f'policy training {key} failed: {res.message}')
         run = {'model_id': model_id, 'method': method, 'seed': seed,

@@ -33,22 +33,27 @@ def install_prefix() -> Path:
     return here.parents[3] / 'install'
 
 
-def _load_prctl():
+def _load_libc(name: str):
     import ctypes
     try:
-        return ctypes.CDLL('libc.so.6', use_errno=True).prctl
+        return getattr(ctypes.CDLL('libc.so.6', use_errno=True), name)
     except OSError:  # pragma: no cover - not Linux
         return None
 
 
 # Looked up once here: after fork() in a threaded process the child must not dlopen anything.
-_PRCTL = _load_prctl()
+_PRCTL = _load_libc('prctl')
+_SIGNAL = _load_libc('signal')
 _PR_SET_PDEATHSIG = 1
 
 
 def _die_with_parent() -> None:
     """preexec_fn: the child gets SIGINT when the process that started it dies (Linux
-    PR_SET_PDEATHSIG), so a killed campaign or test never leaves orphaned nodes behind."""
+    PR_SET_PDEATHSIG), so a killed campaign or test never leaves orphaned nodes behind; and
+    SIGINT is back to its default (a campaign job's worker process ignores it: an ignored
+    signal would be inherited, and the child could not be stopped by it)."""
+    if _SIGNAL is not None:
+        _SIGNAL(signal.SIGINT, 0)  # SIG_DFL
     if _PRCTL is not None:
         _PRCTL(_PR_SET_PDEATHSIG, signal.SIGINT)
 

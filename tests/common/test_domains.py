@@ -10,11 +10,10 @@ from latent_policy_common import domains
 
 
 def test_claims_are_exclusive_across_processes_and_freed_by_exit(tmp_path, monkeypatch):
-    monkeypatch.setattr(domains, 'LOCK_DIR', tmp_path)
-    holder = subprocess.Popen([sys.executable, '-c', textwrap.dedent(f"""
-        import sys, pathlib
+    monkeypatch.setenv('LP_DOMAIN_LOCK_DIR', str(tmp_path))
+    holder = subprocess.Popen([sys.executable, '-c', textwrap.dedent("""
+        import sys
         from latent_policy_common import domains
-        domains.LOCK_DIR = pathlib.Path({str(tmp_path)!r})
         c = domains.claim_domain_id(57)
         print(c.domain_id, flush=True)
         sys.stdin.read()

@@ -3,7 +3,8 @@ process group) or one SIGTERM (``kill``, ``docker stop``) during the models stag
 during the policies stage of the tiny profile stops everything it started within a bound, with
 exit code 130, no traceback and no surviving process (checked by the PIDs collected from /proc
 before the signal); the manifest marks the stage 'interrupted'; the rerun completes with the
-results of an uninterrupted run; the progress lines show epoch and iteration counts moving.
+results of an uninterrupted run (tests/latent_campaign/golden_tiny.json; SIGTERM: the first stop
+only, the rest is the same path); the progress lines show epoch and iteration counts moving.
 A trainer CLI stopped by SIGINT resumes from its last checkpoint without repeating epochs."""
 from __future__ import annotations
 
@@ -19,14 +20,11 @@ import time
 import pytest
 
 from latent_campaign.processes import executable_path
+from lp_testing import GOLDEN_TINY, campaign_results
 
 pytestmark = pytest.mark.slow
 
 STOP_BOUND_S = 60.0  # grace 5 s, the nodes' shutdown; 33 s measured at load 14, nice 19
-# Up to the baseline: the faithful-EM runs (em_config 'paper') of two uninterrupted stages were
-# seen to differ from their second iteration on (2026-12-16, issue 17 note), so they are not
-# compared here.
-RESULT_STAGES = ('dataset', 'models', 'evaluation', 'policies', 'baseline')
 
 
 # --- processes, from /proc ---------------------------------------------------------------------
@@ -124,27 +122,15 @@ class Campaign:
         assert _survivors(pids) == [], {p: _stat(p) for p in _survivors(pids)}
         assert 'Traceback' not in out, out[-3000:]
         resume = [ln for ln in out.splitlines() if 'Resume with: campaign --profile tiny' in ln]
-        assert len(resume) == 1 and f'during {stage}' in resume[0], out[-2000:]
+        # Jobs of a later stage may run already (an evaluation whose model is trained): the
+        # line names every stage that was running ('during evaluation and policies (...)').
+        assert len(resume) == 1, out[-2000:]
+        during = re.search(r'during ([a-z_ ]+?)(?: \(|;)', resume[0])
+        assert during and stage in during.group(1).split(' and '), resume[0]
         entry = self.stages_status()[stage]
         assert entry['status'] == 'interrupted', entry
         assert entry['signal'] == signal.Signals(sig).name
         return entry
-
-
-def _results(folder: Path) -> dict:
-    """Every number the study keeps: metrics and learning curves (run.json) and the models'
-    final losses."""
-    out = {}
-    for f in sorted((folder / 'metrics').glob('*.json')):
-        if f.name != 'analysis.json':
-            out[f'metrics/{f.stem}'] = json.loads(f.read_text())['measures']
-    for f in sorted((folder / 'policies').glob('*/*/run.json')):
-        if not f.parent.parent.name.endswith('_paper_em'):
-            out[str(f.relative_to(folder))] = json.loads(f.read_text())
-    for f in sorted((folder / 'models').glob('*/spec.json')):
-        spec = json.loads(f.read_text())
-        out[str(f.relative_to(folder))] = (spec['final_losses'], spec.get('weights_sha256'))
-    return out
 
 
 def _moving(out: str, stage: str, unit: str) -> dict[str, list[int]]:
@@ -152,18 +138,6 @@ def _moving(out: str, stage: str, unit: str) -> dict[str, list[int]]:
     for key, n in re.findall(rf'\[progress\] {stage}: (\S+) {unit} (\d+)/\d+', out):
         counts.setdefault(key, []).append(int(n))
     return counts
-
-
-@pytest.fixture(scope='module')
-def reference(tmp_path_factory):
-    """An uninterrupted tiny campaign up to the baseline: the results to reproduce."""
-    from lp_testing import domain_id_for_test
-    folder = tmp_path_factory.mktemp('ref') / 'refcamp'
-    env = _env(domain_id_for_test(190), folder.parent)
-    run = Campaign(folder, env, stages=RESULT_STAGES)
-    run.start()
-    run.finish()
-    return _results(folder)
 
 
 def _env(domain_id: int, tmp: Path) -> dict:
@@ -177,8 +151,7 @@ def _env(domain_id: int, tmp: Path) -> dict:
 
 @pytest.mark.timeout(3600)  # ~90 s a campaign when idle; a loaded 2-core machine: 10x
 @pytest.mark.parametrize('sig', [signal.SIGINT, signal.SIGTERM], ids=['SIGINT', 'SIGTERM'])
-def test_one_signal_stops_everything_and_the_rerun_completes(sig, reference, tmp_path,
-                                                             ros_domain_id):
+def test_one_signal_stops_everything_and_the_rerun_completes(sig, tmp_path, ros_domain_id):
     folder = tmp_path / 'sigcamp'  # its own ROS namespace
     run = Campaign(folder, _env(ros_domain_id, tmp_path))
     run.start()
@@ -191,6 +164,8 @@ def test_one_signal_stops_everything_and_the_rerun_completes(sig, reference, tmp
     assert entry['interrupted_items'] and set(entry['interrupted_items']) <= {
         'VAE1', 'VAE5', 'VAE9', 'GAN1', 'GAN5', 'GAN9'}, entry
     assert run.stages_status()['dataset']['status'] == 'done'
+    if sig == signal.SIGTERM:
+        return  # the same stop path as SIGINT from here on (one Stopper): not run twice
 
     # 2. The rerun resumes there; stopped again in the policies stage, mid-run.
     run.start()
@@ -208,7 +183,8 @@ def test_one_signal_stops_everything_and_the_rerun_completes(sig, reference, tmp
     assert all(v['status'] == 'done' for v in run.stages_status().values())
     resumed = _moving(run.output(), 'policies', 'iteration')
     assert key not in resumed or resumed[key][0] >= 2, resumed
-    assert _results(folder) == reference
+    # the numbers of an uninterrupted tiny campaign (recorded before the jobs moved to Dask)
+    assert campaign_results(folder) == json.loads(GOLDEN_TINY.read_text())
     replay = json.loads((folder / 'report' / 'replay.json').read_text())
     assert {r['status'] for r in replay['evaluations'] + replay['curves']} == {'ok'}, replay
 

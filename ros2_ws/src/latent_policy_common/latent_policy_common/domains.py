@@ -4,8 +4,9 @@ Every graph this project starts (a test's nodes, a campaign, a deployment) runs 
 its own with LOCALHOST discovery.  A domain derived from a PID or a folder name alone can
 collide with a concurrent graph (two pytest processes, a test beside a campaign): the two graphs
 then discover each other and answer each other's requests.  ``claim_domain_id`` takes an
-exclusive ``flock`` on ``<lock dir>/<id>.lock`` and keeps it until the claim is released (or
-the process ends: the kernel drops the lock), so concurrent claims on one host never share an
+exclusive ``flock`` on ``<lock dir>/<id>.lock`` (``LP_DOMAIN_LOCK_DIR``, default
+/tmp/lp-ros-domains) and keeps it until the claim is released (or every process holding the
+descriptor ends: the kernel drops the lock), so concurrent claims on one host never share an
 id.  Ids 1..200 (ROS 2 allows 0..232 on Linux; 0 is everyone's default).
 """
 from __future__ import annotations
@@ -13,11 +14,16 @@ from __future__ import annotations
 import fcntl
 import os
 from pathlib import Path
-import tempfile
 
-FIRST_ID, LAST_ID = 1, 200
-LOCK_DIR = Path(os.environ.get('LP_DOMAIN_LOCK_DIR',
-                               Path(tempfile.gettempdir()) / 'latent_policy_domains'))
+FIRST_ID, LAST_ID = 1, 200  # above ~101 the DDS ports may meet the ephemeral range; 200 held up
+DEFAULT_LOCK_DIR = '/tmp/lp-ros-domains'  # docker/compose.yaml shares it between containers
+
+
+def lock_dir() -> Path:
+    """Where the locks live (``LP_DOMAIN_LOCK_DIR``, read at each claim)."""
+    d = Path(os.environ.get('LP_DOMAIN_LOCK_DIR', DEFAULT_LOCK_DIR))
+    d.mkdir(parents=True, exist_ok=True)
+    return d
 
 
 class DomainClaim:
@@ -25,6 +31,12 @@ class DomainClaim:
 
     def __init__(self, domain_id: int, fd: int):
         self.domain_id, self._fd = domain_id, fd
+
+    @property
+    def fd(self) -> int | None:
+        """The locked descriptor: pass it to child processes (``pass_fds``) and the id stays
+        claimed until they have exited too, even if this process is SIGKILLed first."""
+        return self._fd
 
     def release(self) -> None:
         if self._fd is not None:
@@ -46,17 +58,19 @@ def claim_domain_id(start: int | None = None) -> DomainClaim:
 
     Raises RuntimeError when all 200 are held.
     """
-    LOCK_DIR.mkdir(parents=True, exist_ok=True)
+    folder = lock_dir()
     span = LAST_ID - FIRST_ID + 1
     first = (os.getpid() * 7 if start is None else start - FIRST_ID) % span
     for k in range(span):
         domain = FIRST_ID + (first + k) % span
-        fd = os.open(LOCK_DIR / f'{domain}.lock', os.O_CREAT | os.O_RDWR, 0o666)
+        fd = os.open(folder / f'{domain}.lock', os.O_CREAT | os.O_RDWR, 0o666)
         try:
             fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:
             os.close(fd)
             continue
+        os.ftruncate(fd, 0)
+        os.write(fd, f'{os.getpid()}\n'.encode())  # who holds it, for a reader of the folder
         return DomainClaim(domain, fd)
     raise RuntimeError(f'all ROS domain ids {FIRST_ID}..{LAST_ID} are claimed on this host '
-                       f'(locks in {LOCK_DIR})')
+                       f'(locks in {folder})')

@@ -76,3 +76,11 @@ def test_permutation_test_is_seeded_and_needs_a_seed():
         M.mmd2_unbiased(x[:1], y, 15.0)
     with pytest.raises(ValueError, match='gamma'):
         M.mmd2_unbiased(x, y, 0.0)
+
+
+@pytest.mark.parametrize('eta', [0.0, -0.5, 1.0, 1.5, float('nan')])
+def test_permutation_test_refuses_a_significance_level_outside_0_1(eta):
+    rng = np.random.default_rng(0)
+    x, y = rng.normal(size=(20, 3)), rng.normal(size=(20, 3))
+    with pytest.raises(ValueError, match='eta must lie in'):
+        M.mmd_permutation_test(x, y, gamma=1.0, permutations=10, eta=eta, seed=0)

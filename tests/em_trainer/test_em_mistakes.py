@@ -15,10 +15,11 @@ import pytest
 import torch
 
 from em_trainer import em
-from em_trainer.em import EMConfig, EMTrainer, derive_seed_sequence, downscale_images
+from em_trainer.em import EMConfig, EMTrainer, downscale_images
 from em_trainer.policies import diag_gaussian_log_prob
 from em_trainer.synthetic import SyntheticEnvironment
 from latent_policy_common import contracts
+from latent_policy_common.seeding import rng_for
 
 N, NA = 16, 2
 SMALL = dict(latent_dim=NA, batch_size=N, m_buffer_size=N, image_size=0, e_epochs=2,
@@ -94,7 +95,7 @@ def test_batch_actions_are_pi_samples_for_the_recorded_noise(e_step_calls):
     with torch.no_grad():
         pi_mean, pi_log_std = trainer.pi(downscale_images(images, cfg.image_size))
         q_mean, q_log_std = trainer.q(torch.from_numpy(z_np).to(torch.float32))
-    rng = np.random.default_rng(derive_seed_sequence(cfg.seed, em.STREAM_ACTIONS, 0))
+    rng = rng_for(cfg.seed, 'em_actions', 0)
     eps = torch.from_numpy(rng.standard_normal((N, NA)).astype(np.float32))
     u_pi = pi_mean + pi_log_std.exp() * eps
     u_q = q_mean + q_log_std.exp() * eps

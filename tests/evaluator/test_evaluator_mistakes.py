@@ -12,8 +12,8 @@ import numpy as np
 import pytest
 
 from evaluator import metrics as M
-from evaluator.settings import rng_for
 from latent_policy_common import contracts
+from latent_policy_common.seeding import rng_for
 
 LATENT_DIM = 3
 # Offsets of the held-out points on the metric components (x, y, yaw) ...

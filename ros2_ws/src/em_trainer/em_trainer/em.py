@@ -15,9 +15,10 @@ One iteration (:meth:`EMTrainer.run_iteration`):
 5. (steps 3-4 repeat ``inner_rounds`` times: Algorithm 1's inner "repeat"), then update V(z).
 
 Randomness: network initialisation uses ``config.seed``; every iteration's scene seeds, action
-noise and minibatch orders come from ``np.random.SeedSequence([seed, stream, iteration])``,
-so a run is a pure function of (seed, environment) on CPU, and a run resumed from the checkpoint
-of iteration k continues exactly as the uninterrupted run (no RNG state to save).
+noise and minibatch orders come from ``latent_policy_common.seeding`` (streams em_scenes,
+em_actions, em_minibatch keyed by the iteration; em_evaluation for held-out scenes), so a run
+is a pure function of (seed, environment) on CPU, and a run resumed from the checkpoint of
+iteration k continues exactly as the uninterrupted run (no RNG state to save).
 """
 from __future__ import annotations
 
@@ -48,6 +49,7 @@ from em_trainer.policies import (
     diag_gaussian_log_prob,
 )
 from latent_policy_common import contracts
+from latent_policy_common.seeding import rng_for, seed_words, torch_generator
 
 logger = logging.getLogger('em_trainer')
 
@@ -57,11 +59,6 @@ METHODS = (METHOD_LATENT, METHOD_TRAJECTORY_SPACE)
 KL_REFERENCE_SAMPLING = 'sampling'
 KL_REFERENCE_CURRENT = 'current'
 
-# Independent random streams per iteration (SeedSequence([seed, stream, iteration])).
-STREAM_SCENES = 0
-STREAM_ACTIONS = 1
-STREAM_MINIBATCH = 2
-STREAM_EVALUATION = 3
 _LOG_RATIO_MAX = 20.0  # overflow guard on log(q/pi); far outside any trust region
 
 
@@ -278,23 +275,14 @@ class EpisodeBatch:
         return int(self.rewards.shape[0])
 
 
-def derive_seed_sequence(seed: int, stream: int, index: int) -> np.random.SeedSequence:
-    return np.random.SeedSequence([int(seed), int(stream), int(index)])
-
-
 def scene_seeds(seed: int, iteration: int, n: int) -> np.ndarray:
     """The N scene seeds (uint64) of one training iteration."""
-    return derive_seed_sequence(seed, STREAM_SCENES, iteration).generate_state(n, np.uint64)
+    return seed_words(seed, 'em_scenes', iteration, n=n, dtype=np.uint64)
 
 
 def evaluation_seeds(seed: int, n: int, index: int = 0) -> np.ndarray:
     """Scene seeds for evaluation, from a stream disjoint from the training scenes."""
-    return derive_seed_sequence(seed, STREAM_EVALUATION, index).generate_state(n, np.uint64)
-
-
-def _torch_generator(seed: int, stream: int, iteration: int) -> torch.Generator:
-    state = derive_seed_sequence(seed, stream, iteration).generate_state(1, np.uint32)[0]
-    return torch.Generator().manual_seed(int(state))
+    return seed_words(seed, 'em_evaluation', index, n=n, dtype=np.uint64)
 
 
 def _minibatches(n: int, size: int, generator: torch.Generator):
@@ -473,7 +461,7 @@ class EMTrainer:
         # Sample from pi_theta (Section 4.1: never from q_phi).
         with torch.no_grad():
             pi_mean, pi_log_std = self.pi(images)
-        rng = np.random.default_rng(derive_seed_sequence(cfg.seed, STREAM_ACTIONS, it))
+        rng = rng_for(cfg.seed, 'em_actions', it)
         eps = torch.from_numpy(rng.standard_normal((n, self.action_space.dim)).astype(np.float32))
         u = pi_mean + pi_log_std.exp() * eps
         logp_old = diag_gaussian_log_prob(u, pi_mean, pi_log_std)
@@ -494,7 +482,7 @@ class EMTrainer:
             kl_start = float(diag_gaussian_kl(qm, qs, pi_mean, pi_log_std).mean())
 
         self._push_buffer(images, z)
-        gen = _torch_generator(cfg.seed, STREAM_MINIBATCH, it)
+        gen = torch_generator(cfg.seed, 'em_minibatch', it)
         kl_mean, kl_log_std = pi_mean, pi_log_std
         for round_ in range(cfg.inner_rounds):
             if round_ > 0 and cfg.kl_reference == KL_REFERENCE_CURRENT:

@@ -39,7 +39,8 @@ from evaluator.mmd import (
     pooled_kernel,
     split_members,
 )
-from evaluator.settings import DIP_SCORE_MEAN_MMD, EvaluationSettings, rng_for
+from evaluator.settings import DIP_SCORE_MEAN_MMD, EvaluationSettings
+from latent_policy_common.seeding import rng_for
 
 
 @dataclass

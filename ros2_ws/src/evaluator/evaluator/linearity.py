@@ -21,7 +21,8 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from evaluator.settings import EvaluationSettings, rng_for
+from evaluator.settings import EvaluationSettings
+from latent_policy_common.seeding import rng_for
 
 
 @dataclass

@@ -40,8 +40,8 @@ from evaluator.settings import (
     MEASURES,
     EvaluationSettings,
     intervention_values,
-    rng_for,
 )
+from latent_policy_common.seeding import rng_for
 
 __all__ = [
     'affine_test_mse', 'ard_relevance', 'ard_table', 'as_record', 'correlation_table',

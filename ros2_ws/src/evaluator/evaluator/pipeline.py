@@ -7,7 +7,7 @@ the measures with ``recompute_from_samples`` on exactly those records.  Replayin
 a bag through ``recompute_from_samples`` therefore gives the same numbers bit for bit (on the
 same numpy/BLAS build; blocked matrix products may round differently elsewhere).
 
-Random streams (``settings.rng_for``, all derived from ``settings.seed``):
+Random streams (``latent_policy_common.seeding.rng_for``, all derived from ``settings.seed``):
 dip_latents(l, d), dip_training(l, d, r), l3_anchors(), l3_ball(i), pr_latents(b) draw samples
 (online only); mmd_permutations(l, d, r) and l3_split(i) are used by the computation; the
 precision/recall training subset uses ``settings.pr_reference_seed`` (fixed across models).
@@ -41,9 +41,9 @@ from evaluator.settings import (
     MEASURE_PRECISION_RECALL,
     EvaluationSettings,
     intervention_values,
-    rng_for,
 )
 from latent_policy_common import contracts
+from latent_policy_common.seeding import rng_for
 
 logger = logging.getLogger(__name__)
 

@@ -4,8 +4,9 @@ Every number the measures depend on lives in :class:`EvaluationSettings`; an eva
 function of the settings and the recorded samples (see ``pipeline.recompute_from_samples``).
 Randomness that is not stored in the samples (MMD permutations, the L3 train/test split) and the
 randomness that draws the samples online (prior latents, training resamples, eps-ball points) is
-derived from ``settings.seed`` through :func:`rng_for`, keyed by a named stream and the indices
-of the batch, so no result depends on the order in which batches are produced or replayed.
+derived from ``settings.seed`` through ``latent_policy_common.seeding.rng_for``, keyed by a named
+stream and the indices of the batch, so no result depends on the order in which batches are
+produced or replayed.
 """
 from __future__ import annotations
 
@@ -35,39 +36,12 @@ DIP_SCORES = (DIP_SCORE_MEAN_MMD, DIP_SCORE_MEAN_EXCESS)
 MAX_MMD_GAMMA = 1e6
 MAX_LATENT_RANGE = 10.0
 
-# Named random streams (stable integers: changing one changes every result drawn from it).
-_STREAMS = {
-    'dip_latents': 1,
-    'dip_training': 2,
-    'mmd_permutations': 3,
-    'l3_anchors': 4,
-    'l3_ball': 5,
-    'l3_split': 6,
-    'pr_latents': 7,
-    'pr_reference': 8,
-}
-
-
-def rng_for(seed: int, stream: str, *key: int) -> np.random.Generator:
-    """A numpy Generator for one named stream and batch key, derived from ``seed``.
-
-    ``SeedSequence([seed, stream_id, *key])`` gives statistically independent streams per key,
-    so e.g. the permutations of test (l, d, r) never depend on which tests ran before.
-    """
-    if stream not in _STREAMS:
-        raise ValueError(f'unknown random stream {stream!r}; expected one of {sorted(_STREAMS)}')
-    if any(int(k) < 0 for k in key):
-        raise ValueError(f'random stream keys must be >= 0; got {key}')
-    return np.random.default_rng(np.random.SeedSequence([int(seed), _STREAMS[stream],
-                                                         *(int(k) for k in key)]))
-
-
 @dataclass(frozen=True)
 class EvaluationSettings:
     """Every parameter of the measures; defaults are the paper's (Section 6.3, Appendix A)."""
 
     seed: int = 0
-    """Seed of every random stream of one model's evaluation (see :func:`rng_for`)."""
+    """Seed of every random stream of one model's evaluation (``seeding.rng_for``)."""
     measures: tuple[str, ...] = MEASURES
     """Which measures to compute: subset of ('dip_dir', 'l3', 'precision_recall')."""
     components: tuple[int, ...] = contracts.METRIC_COMPONENT_INDICES

@@ -7,10 +7,11 @@ the finished model (registry.save_model).  Calling it again on the same folder r
 last checkpoint without repeating its epochs; the result is bit-identical on CPU to an
 uninterrupted run with the same seed.
 
-Randomness: the seed is split (numpy SeedSequence) into the weight initialisation (torch's
-global RNG, consumed only while building the module), the mini-batch order (a CPU
-torch.Generator) and the training noise (VAE reparameterisation / InfoGAN prior samples; a
-torch.Generator on the training device).  Nothing else draws random numbers.
+Randomness: the seed is split (``latent_policy_common.seeding``, stream gm_training) into the
+weight initialisation (torch's global RNG, consumed only while building the module), the
+mini-batch order (a CPU torch.Generator) and the training noise (VAE reparameterisation /
+InfoGAN prior samples; a torch.Generator on the training device).
+Nothing else draws random numbers.
 """
 from __future__ import annotations
 
@@ -45,6 +46,7 @@ from generative_models.vae import BetaSchedule, BetaVAE, reconstruction_loss, va
 from latent_policy_common import contracts
 from latent_policy_common.dataset import Dataset, load_dataset, trajectories_sha256
 from latent_policy_common.files import package_versions
+from latent_policy_common.seeding import seed_words
 
 logger = logging.getLogger(__name__)
 
@@ -59,7 +61,7 @@ _RESUMABLE_CHANGES = ('epochs', 'checkpoint_every')
 
 def _seeds(seed: int) -> tuple[int, int, int]:
     """Independent sub-seeds (init, batch order, noise) of one training seed."""
-    a, b, c = np.random.SeedSequence(int(seed)).generate_state(3)
+    a, b, c = seed_words(seed, 'gm_training', n=3)
     return int(a), int(b), int(c)
 
 

@@ -1,4 +1,4 @@
-"""Benchmark: EM over latent actions vs the trajectory-space baseline (issue 6, Benchmarks).
+"""Benchmark: EM over latent actions vs the trajectory-space baseline.
 
 Learning curves (mean batch reward vs episodes) of both methods on the same environment, the
 same reward and the same episode budget, the episodes each needs to reach a reward target and

@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""Benchmarks of the evaluator core (issue 5); prints its figures.
+"""Benchmarks of the evaluator core; prints its figures.
 
 - precision/recall at 15000 x 15000 x 553 float32: blocked exact implementation against the
   naive full-matrix float64 one (size --naive-size) in the same run; wall time, tracemalloc peak;

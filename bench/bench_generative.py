@@ -1,4 +1,4 @@
-"""Benchmarks of generative_models (issue 4): prints its figures.
+"""Benchmarks of generative_models: prints its figures.
 
 1. generation throughput of TrajectoryModel.generate for 10^5 latents on the CPU;
 2. seconds per training epoch on 15750 demonstrations for each family, and the projected wall

@@ -7,7 +7,7 @@
         the same size measured in the same run; the results must be identical to the naive
         ones (prdc uses a strict `<`: its figures are printed, not compared).
 2. em:  the quick profile's policy run (25 iterations x 48, real simulator, kinematic
-        execution, a VAE generator) with the code before issue 13's changes (full render per
+        execution, a VAE generator) with the code before the speed-ups (full render per
         scene, per-minibatch image scaling) and now, back to back: split into reset and render,
         generation, execution, E-step, M-step, value update and the rest, episodes/s (wall and
         CPU) and whether the learning curves are bit-identical.
@@ -223,7 +223,7 @@ def _em_runs(iterations: int, batch: int) -> dict:
 
 def bench_em(iterations: int, batch: int) -> None:
     """The quick profile's policy run (iterations x batch episodes, a VAE generator, kinematic
-    execution, torch 1 thread) with the code before the issue-13 changes (reference) and now,
+    execution, torch 1 thread) with the code before the speed-ups (reference) and now,
     iteration by iteration in turn in one process: split, episodes/s (wall and CPU) and the
     learning curves."""
     load = os.getloadavg()[0]

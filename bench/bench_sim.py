@@ -1,4 +1,4 @@
-"""Benchmarks of yumi_sim_bridge's core, measured side by side in one run (issue 3).
+"""Benchmarks of yumi_sim_bridge's core, measured side by side in one run.
 
 Prints: time to build the demonstration set; kinematic batch execution (trajectories/s) for N
 trajectories with and without the table check, on 1 and 2 threads, and the ratio against a

@@ -8,7 +8,7 @@
      - discovery on loopback only (unicast metatraffic and initial peers 127.0.0.1, no multicast),
        which the rmw already configures under ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST and which
        this profile holds by itself under ROS_AUTOMATIC_DISCOVERY_RANGE=SYSTEM_DEFAULT.
-     Evidence on the send socket off loopback (issue 14, defect 11; rmw_fastrtps_shared_cpp of
+     Evidence on the send socket off loopback (tests/hardening/test_network.py; rmw_fastrtps_shared_cpp of
      Jazzy, Fast DDS 2.14.5): under LOCALHOST the rmw appends its own SHM transport and a UDPv4
      transport WITHOUT an interface allowlist (maxInitialPeersRange 32) to the profile's
      transports (rmw_fastrtps_shared_cpp/src/participant.cpp, case

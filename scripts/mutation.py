@@ -1,4 +1,4 @@
-"""Mutation testing of the paper-critical cores with cosmic-ray (``make mutation``; issue 16).
+"""Mutation testing of the paper-critical cores with cosmic-ray (``make mutation``).
 
 Not part of ``make test``.  Each target is one module, the functions of it that implement the
 paper (the rest is validation and I/O) and the fast unit tests that guard them.  The sources and

@@ -1,4 +1,4 @@
-"""One EM iteration against Algorithm 1 (issue 16, mistakes 4-5).
+"""One EM iteration against Algorithm 1.
 
 * E-step advantage (eq. 8): A = r - V(z), for a value function that is far from constant (the
   initial V is ~0 by design, so A = r would pass unnoticed at iteration 0 otherwise).

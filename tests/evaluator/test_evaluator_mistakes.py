@@ -1,4 +1,4 @@
-"""L3's train/test split (issue 16, mistake 3): the affine map is fitted on the l3_train points
+"""L3's train/test split: the affine map is fitted on the l3_train points
 only and its MSE measured on the held-out rest (Section 5.2.2: 350 of 500 points for the fit).
 
 Known answer: every neighbourhood is exactly affine on its training points, and the held-out

@@ -63,7 +63,7 @@ def test_membership_is_inclusive_on_ties():
     assert M.precision_recall(real, gen, k=2)[0] == 0.2
 
 
-# --- Exactness of the float32-GEMM path against the float64 reference (issue 13) -------------
+# --- Exactness of the float32-GEMM path against the float64 reference ------------------------
 
 def _near_tie_sets(seed: int, dtype, nudge: str) -> tuple[np.ndarray, np.ndarray]:
     """Queries exactly on another set's radius ('on'), or one ulp of one value inside/outside.
@@ -148,7 +148,8 @@ def test_torch_blocks_give_the_same_decisions():
 
 
 def test_same_decisions_as_the_float64_expansion_on_benign_data():
-    # The pre-issue-13 float64 expansion and the reference agree away from float64 near-ties.
+    # The float64 expansion (used before the float32-GEMM path) and the reference agree away
+    # from float64 near-ties.
     rng = np.random.default_rng(10)
     basis = rng.normal(size=(5, 553))
     real = (np.tanh(rng.normal(size=(220, 5))) @ basis).astype(np.float32)

@@ -1,4 +1,4 @@
-"""InfoGAN eq. 12: lambda weights the information term in both updates (issue 16, mistakes 1-2).
+"""InfoGAN eq. 12: lambda weights the information term in both updates.
 
 One :func:`infogan_step` with a fixed seed and optimisers of learning rate 0 (so the D step
 leaves D/Q unchanged and the G step sees the same network as a hand-written reference); the

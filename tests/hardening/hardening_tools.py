@@ -1,4 +1,4 @@
-"""Helpers of the hardening suite (issue 14): process memory, goal runs, hostile inputs."""
+"""Helpers of the hardening suite: process memory, goal runs, hostile inputs."""
 from __future__ import annotations
 
 from pathlib import Path

@@ -1,4 +1,4 @@
-"""ROS-free pieces of the hardening (issue 14): model folders confined to models_dir and keyed by
+"""ROS-free pieces of the hardening: model folders confined to models_dir and keyed by
 what is on disk, spec validation, request paths, settings bounds, and the cooperative cancel hooks
 of the evaluator's long loops (results bit-identical with the hook, abandoned when it raises)."""
 from __future__ import annotations

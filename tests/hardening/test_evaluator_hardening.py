@@ -1,4 +1,4 @@
-"""evaluator against bad and hostile goals (issue 14, defects 3, 5, 6, 7, 9): non-finite and
+"""evaluator against bad and hostile goals: non-finite and
 degenerate settings and huge sizes are STATUS_INVALID_GOAL with the reason before any work,
 results stay inside results_root and are never overwritten, and a cancel during the compute
 phase ends the goal within about a second."""

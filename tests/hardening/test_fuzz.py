@@ -1,4 +1,4 @@
-"""Property-based fuzz of every service, action and input topic of the graph (issue 14).
+"""Property-based fuzz of every service, action and input topic of the graph.
 
 Each test starts the real node processes once and lets hypothesis draw requests for them
 (bounded example counts, derandomized: the suite is reproducible and stays under about two

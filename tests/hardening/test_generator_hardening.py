@@ -1,4 +1,4 @@
-"""trajectory_generator against bad and hostile requests (issue 14, defects 1-4, 7, 9):
+"""trajectory_generator against bad and hostile requests:
 the model cache is keyed by folder + weights sha256 and bounded, models load only from inside
 models_dir, non-finite outputs are refused, batch sizes are limited, corrupt specs are refused
 with a reason (never STATUS_INTERNAL_ERROR), and the node keeps serving."""

@@ -1,4 +1,4 @@
-"""kill -9 of each node type mid-work (issue 14): the caller gets an error within its timeout,
+"""kill -9 of each node type mid-work: the caller gets an error within its timeout,
 and a restarted node resumes without losing finished work.  (The bag recorder's kill -9 is
 covered by tests/latent_campaign: a killed recorder's split bag opens up to its last split.)"""
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""Every DDS receive socket of every node type is on 127.0.0.1 (issue 14, defect 11).
+"""Every DDS receive socket of every node type is on 127.0.0.1.
 
 The UDP sockets of a process are its ``socket:[inode]`` file descriptors (/proc/<pid>/fd)
 looked up in /proc/<pid>/net/udp and udp6.  Receive sockets are the ones bound to the RTPS

@@ -1,4 +1,4 @@
-"""yumi_sim against bad and hostile requests (issue 14, defects 7, 8, 9): per-request limits
+"""yumi_sim against bad and hostile requests: per-request limits
 answered quickly with the limit named, task states checked as reset_scene checks them, and
 writable parameters that take effect (the rest read-only)."""
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""em_trainer against bad and hostile goals (issue 14, defects 5, 9, 10): every failure path ends
+"""em_trainer against bad and hostile goals: every failure path ends
 with a non-OK status and a message (never status 0 with an empty one), a truncated checkpoint
 is refused naming its file, and a resumed run says in the log where it resumed."""
 from __future__ import annotations

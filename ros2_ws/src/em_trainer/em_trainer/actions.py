@@ -4,7 +4,7 @@ Both policies are Gaussians over an unbounded action u (:mod:`em_trainer.policie
 action space turns u into what the environment runs:
 
 * :class:`LatentActionSpace` (the paper's method): alpha = squash(u), tau = g(alpha) by the
-  environment's generator.  The squash keeps actions inside the prior's support (issue 6):
+  environment's generator.  The squash keeps actions inside the prior's support:
   - prior N(0, I) (beta-VAE): identity -- the Gaussian already lives on R^Na.  With
     ``init_std=1`` the initial policy is the prior; the default 0.7 (EMConfig) starts a little
     narrower, which wastes fewer early episodes in the prior's tails.

@@ -1,4 +1,4 @@
-"""Trajectory-space baseline for the data-efficiency claim (paper Section 1, issue 6 item 4).
+"""Trajectory-space baseline for the data-efficiency claim (paper Section 1).
 
 The same trust-region bandit optimiser as the latent EM -- eq. (8) E-step on q(tau | z), eq. (9)
 M-step on the image policy pi(tau | s), the same value function, scene seeds, episode budget and

@@ -6,8 +6,9 @@ satisfies :class:`Environment`: the trainer node implements it with the ``yumi_s
 tests, benchmarks and the CLI implement it with in-process cores (e.g.
 :class:`em_trainer.synthetic.SyntheticEnvironment`).
 
-The ``check_*`` helpers validate what an implementation returns against DESIGN.md's data
-contracts, so a wrong shape fails loudly at the boundary instead of deep inside the optimiser.
+The ``check_*`` helpers validate what an implementation returns against the data contracts
+(docs/design.md "Data contracts"), so a wrong shape fails loudly at the boundary instead of deep
+inside the optimiser.
 """
 from __future__ import annotations
 

@@ -1,6 +1,6 @@
-"""Run folders: config, learning curve, per-iteration checkpoints, resume (issue 6, item 3).
+"""Run folders: config, learning curve, per-iteration checkpoints, resume.
 
-Layout of ``run_dir`` (DESIGN.md: policies/<model>/<seed>/):
+Layout of ``run_dir`` (docs/design.md "Artifacts": policies/<model>/<seed>/):
 
 * ``config.json`` -- the EMConfig of the run.  A folder that already holds a run is resumed;
   its config must equal the requested one except for ``RESUMABLE_FIELDS`` (nothing is

@@ -10,13 +10,13 @@ Bad goals get STATUS_INVALID_GOAL and the reason; cancel stops at the next itera
 with the checkpoint on disk (the run resumes from its folder, and the log says where it resumed);
 a peer that stops answering gives STATUS_PEER_UNAVAILABLE with the service's name, not a hang.
 
-Checked before any work (issue 14): ``output_dir`` must lie inside ``results_root`` when that is
-set (a relative one is taken from it), have no name over 255 bytes and be writable; a folder
-whose newest checkpoint does not load is refused with its path; ``reward_target`` must be a
+Checked before any work (docs/design.md "Limits"): ``output_dir`` must lie inside ``results_root``
+when that is set (a relative one is taken from it), have no name over 255 bytes and be writable; a
+folder whose newest checkpoint does not load is refused with its path; ``reward_target`` must be a
 finite number in [0, 1]; ``iterations`` <= ``max_iterations`` (10000) and ``batch_size`` <=
-``max_batch_size`` (1024 episodes: one reset/generate/execute request each, within the
-simulator's and generator's own limits).  Writable parameters (applied at run time):
-peer_timeout, publish_images; the others are read-only.
+``max_batch_size`` (1024 episodes: one reset/generate/execute request each, within the simulator's
+and generator's own limits). Writable parameters (applied at run time): peer_timeout,
+publish_images; the others are read-only.
 """
 from __future__ import annotations
 

@@ -10,8 +10,8 @@ Bad goals are answered with STATUS_INVALID_GOAL and the reason; a cancelled goal
 next batch (sampling) or the next distance block / chunk of permutation tests (computing), well
 within a second; a peer that stops answering gives STATUS_PEER_UNAVAILABLE, never a hang.
 
-Limits (read-only parameters, issue 14), checked before anything is allocated and answered with
-STATUS_INVALID_GOAL naming the limit: ``max_interventions`` 100 (D),
+Limits (read-only parameters; docs/design.md "Limits"), checked before anything is allocated
+and answered with STATUS_INVALID_GOAL naming the limit: ``max_interventions`` 100 (D),
 ``max_samples_per_intervention`` 400 (n; one chunk of kernels is 64 (2n)^2 float64, 330 MB at
 the limit), ``max_resamples`` 1000 (p), ``max_permutations`` 1000, ``max_permutation_work``
 (2n)^2 (permutations + 1) <= 64640000 per MMD test (4x the paper's 400^2 x 101: the time of one

@@ -1,4 +1,4 @@
-"""The ROS-free core of the evaluator, in one import (issue 5).
+"""The ROS-free core of the evaluator, in one import.
 
 Measures of Section 5.2 (DiP/DiR, L3, precision/recall), their correlation with policy
 performance (Section 6.4), the orchestration that draws the samples through plain callables

@@ -1,4 +1,4 @@
-"""The typed result record of one model's evaluation, saved as JSON (DESIGN.md "Artifacts")."""
+"""The typed result record of one model's evaluation, saved as JSON (docs/design.md, Artifacts)."""
 from __future__ import annotations
 
 from dataclasses import dataclass, field

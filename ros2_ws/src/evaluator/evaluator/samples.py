@@ -1,8 +1,8 @@
 """Sample records: every batch of samples one evaluation used, as plain arrays.
 
-The evaluator node publishes each record (DESIGN.md: "publishes the samples it used") so a bag
-holds everything the measures need; ``pipeline.recompute_from_samples`` turns a collection of
-records, in any order, back into the same numbers.  Arrays are float32 because the messages are
+The evaluator node publishes each record (docs/design.md "Graph": "publishes the samples it used")
+so a bag holds everything the measures need; ``pipeline.recompute_from_samples`` turns a collection
+of records, in any order, back into the same numbers. Arrays are float32 because the messages are
 float32; the online path rounds to float32 before it computes, so both paths see equal inputs.
 
 Kinds and the fields they use (unused integer fields are -1, unused arrays None):

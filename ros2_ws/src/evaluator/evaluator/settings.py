@@ -30,7 +30,7 @@ DIP_SCORE_MEAN_MMD = 'mean_mmd'
 DIP_SCORE_MEAN_EXCESS = 'mean_excess'
 DIP_SCORES = (DIP_SCORE_MEAN_MMD, DIP_SCORE_MEAN_EXCESS)
 
-# Sanity bounds of the real-valued settings (issue 14): beyond them a measure is degenerate
+# Sanity bounds of the real-valued settings: beyond them a measure is degenerate
 # (gamma -> inf: every kernel value 0, DiP = DiR = 0) or the eps-ball / intervention leaves any
 # prior's mass (latents are N(0, 1) or U(-1, 1)).  The paper's values are 15, 1.5 and 0.2.
 MAX_MMD_GAMMA = 1e6

@@ -88,7 +88,8 @@ class TrajectoryGeneratorNode(ManagedNode):
         import torch
         torch.set_num_threads(max(1, threads))
         self.lock = threading.Lock()
-        # (resolved folder, weights sha256) -> model; bounded LRU (issue 14, defects 1-2)
+        # (resolved folder, weights sha256) -> model; bounded LRU, so requests for many
+        # models (or one folder rewritten) cannot grow memory without limit
         self.cache: OrderedDict[tuple[str, str], object] = OrderedDict()
         self.model_folder = ''
         self.model = None

@@ -1,4 +1,4 @@
-"""The sampling API: a trained generative model as latent -> trajectory map (issue 4, item 6).
+"""The sampling API: a trained generative model as latent -> trajectory map.
 
 ``TrajectoryModel`` is what the trajectory_generator node, the EM trainer and the evaluator use;
 get one with ``generative_models.registry.load_model``.

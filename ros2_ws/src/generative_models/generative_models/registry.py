@@ -1,4 +1,4 @@
-"""Model folders of a campaign (models/<id>/) and loading them (issue 4, item 5).
+"""Model folders of a campaign (models/<id>/) and loading them.
 
 A finished model folder holds::
 

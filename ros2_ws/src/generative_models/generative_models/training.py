@@ -1,4 +1,4 @@
-"""Training of the beta-VAEs and InfoGANs (issue 4, items 2-5) and the train_generative_model CLI.
+"""Training of the beta-VAEs and InfoGANs and the train_generative_model CLI.
 
 ``train(spec, dataset, out_dir, ...)`` trains one model into its folder (models/<id>/):
 a CSV log row per epoch, a resumable checkpoint every ``checkpoint_every`` epochs and at the end

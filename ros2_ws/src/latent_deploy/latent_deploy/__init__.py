@@ -1,1 +1,1 @@
-"""Robot-style deployment of a trained visuomotor policy (issue 11)."""
+"""Robot-style deployment of a trained visuomotor policy."""

@@ -1,1 +1,1 @@
-"""Shared, ROS-free contracts and helpers of the latent-policy graph (see DESIGN.md)."""
+"""Shared, ROS-free contracts and helpers of the latent-policy graph (see docs/design.md)."""

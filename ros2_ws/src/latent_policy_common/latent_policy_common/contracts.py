@@ -1,6 +1,6 @@
 """The one source of truth for every constant shared between packages.
 
-DESIGN.md "Data contracts": a trajectory is a float32 array (7, 79) of right-arm joint
+docs/design.md "Data contracts": a trajectory is a float32 array (7, 79) of right-arm joint
 velocities in rad/s, joints in chain order, steps of 0.1 s, zero-padded at the end, flattened
 joint-major to 553 values.  End states are (x, y, z, roll, pitch, yaw) of the right TCP in the
 world frame; the metrics use (x, y, yaw).  Task states z are the object's (x, y, yaw) drawn
@@ -12,7 +12,7 @@ import math
 
 import numpy as np
 
-# --- Trajectory (DESIGN.md, paper Section 6.1: 79 steps at 10 Hz) -----------------------------
+# --- Trajectory (docs/design.md, paper Section 6.1: 79 steps at 10 Hz) ---------------------------
 NUM_JOINTS = 7
 NUM_STEPS = 79
 DT = 0.1  # seconds per step (10 Hz)

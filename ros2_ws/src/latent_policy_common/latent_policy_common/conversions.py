@@ -2,7 +2,7 @@
 
 This module and ``node_runtime`` are the only ROS-facing parts of latent_policy_common; they
 import message classes (this one: no rclpy) and are used by node modules only, never by cores.
-Batched arrays travel as flat float32[] with their shape (DESIGN.md "Graph");
+Batched arrays travel as flat float32[] with their shape (docs/design.md "Graph");
 ``array.array('f', a.tobytes())`` is ~300x faster than assigning a numpy array to a field
 (shared/notes/ros2-from-wheels.md).
 """

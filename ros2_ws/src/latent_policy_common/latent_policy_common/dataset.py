@@ -1,4 +1,4 @@
-"""The demonstration data set on disk (issue 3 writes it, every other stage reads it).
+"""The demonstration data set on disk (build_demonstrations writes it, every other stage reads it).
 
 Layout of a data set folder::
 

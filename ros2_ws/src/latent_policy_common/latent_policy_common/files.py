@@ -1,4 +1,4 @@
-"""Atomic, never-silently-overwriting file helpers (DESIGN.md "Artifacts")."""
+"""Atomic, never-silently-overwriting file helpers (docs/design.md "Artifacts")."""
 from __future__ import annotations
 
 import json

@@ -1,6 +1,6 @@
 """Batched kinematics of the right YuMi arm in numpy (float64): FK, end states, Jacobian, IK.
 
-Also the kinematic execution of trajectory batches (DESIGN.md "Execution", kinematic mode):
+Also the kinematic execution of trajectory batches (docs/design.md "Execution", kinematic mode):
 from ``contracts.HOME_POSE``, q_{t+1} = clip(q_t + qdot_t * DT, JOINT_LOWER, JOINT_UPPER), done for
 all trajectories at once (the only Python loops run over chunks and time steps, never over
 trajectories).
@@ -513,7 +513,7 @@ def execute_kinematic(kin: ArmKinematics, trajectories: np.ndarray,
                       threads: int = 1) -> KinematicResult:
     """Kinematic execution of (N, 7, 79) joint-velocity trajectories from HOME_POSE.
 
-    q_{t+1} = clip(q_t + qdot_t * DT, JOINT_LOWER, JOINT_UPPER) (DESIGN.md "Execution"), end
+    q_{t+1} = clip(q_t + qdot_t * DT, JOINT_LOWER, JOINT_UPPER) (docs/design.md "Execution"), end
     state from FK of q_79.  ``check_table`` sets STATUS_BELOW_TABLE when the TCP is below
     ``table_z`` at any q_t (exact, by checkpoints and a travelled-distance bound:
     :func:`_below_table`).  ``threads`` > 1 runs blocks in a thread pool (results identical).

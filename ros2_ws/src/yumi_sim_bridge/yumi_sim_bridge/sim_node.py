@@ -12,7 +12,7 @@ Topics:
                         the request's publish_image) and on request (publish_camera)
   camera/camera_info    sensor_msgs/CameraInfo, with every image
 Service publish_camera (std_srvs/Trigger) renders the current scene and publishes it.
-As a robot controller (the deployed graph, issue 11):
+As a robot controller (the deployment graph, docs/design.md "Deployment"):
   right_arm_controller/joint_trajectory (sub)  trajectory_msgs/JointTrajectory, the ros2_control
                         joint_trajectory_controller topic: 79 points at 0.1 s with 7 velocities
                         (positions optional) are executed as a motion in the current scene
@@ -26,7 +26,7 @@ at start-up; diagnostics on /diagnostics at 1 Hz.
 Batched reset_scenes returns its images in the response and publishes none.
 Malformed requests get STATUS_INVALID_REQUEST and the reason; the node keeps serving.
 
-Limits per request (read-only parameters, issue 14; a request over one is answered
+Limits per request (read-only parameters, docs/design.md "Limits"; a request over one is answered
 STATUS_INVALID_REQUEST naming the limit and its parameter), chosen so that one request answers
 within a few seconds on one idle core: ``max_trajectories`` 16384 kinematic trajectories (about
 1.5 s), ``max_physics_trajectories`` 16 in physics mode (pybullet steps each one: about 0.13 s
@@ -140,7 +140,7 @@ class YumiSimNode(ManagedNode):
         return {'execution_mode': self.mode, 'scene_seed': self.seed,
                 'task_state': '' if z is None else ' '.join(f'{v:.4f}' for v in z)}
 
-    # --- controller topic (issue 11: the deployed graph) ------------------------------------
+    # --- controller topic (the deployment graph) ------------------------------------------
     def init_controller(self, group) -> None:
         self.publish_camera_on_motion = bool(declare(
             self, 'publish_camera_on_motion', True,
@@ -186,7 +186,7 @@ class YumiSimNode(ManagedNode):
         self.outcome_pub.publish(out)
         self.health.record_served(execute=time.monotonic() - start)
 
-    # --- limits and run-time parameters (issue 14) -----------------------------------------
+    # --- limits and run-time parameters ---------------------------------------------------
     def declare_limits(self) -> None:
         def limit(name, default, what, top):
             return int(declare(self, name, default, what, read_only=True,

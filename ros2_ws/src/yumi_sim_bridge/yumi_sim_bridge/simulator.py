@@ -7,7 +7,7 @@ top is at z = TABLE_TOP_Z; the right arm starts every episode at ``contracts.HOM
 arm is parked at :data:`LEFT_PARK_POSE`; a red box (:data:`task.OBJECT_SIZE`) lies at the task
 state; a fixed camera looks at the task patch from the front.
 
-Execution (DESIGN.md "Execution") of (N, 7, 79) joint-velocity trajectories:
+Execution (docs/design.md "Execution") of (N, 7, 79) joint-velocity trajectories:
 
 * ``mode='kinematic'`` (default): exact, vectorised integration with joint-limit clipping and
   batched FK (:func:`kinematics.execute_kinematic`); pybullet is not involved.

@@ -6,7 +6,7 @@ reward -- but the action is the 553-dim joint-major trajectory itself and there 
 generative model: the "generate" step is the identity followed by a clip of every velocity to
 +-contracts.JOINT_VELOCITY_LIMIT (:class:`em_trainer.actions.TrajectoryActionSpace`).  Both
 Gaussians start at the zero trajectory (the arm stays at home) with std
-``EMConfig.init_std`` (default 0.5 rad/s per element).
+``EMConfig.init_std`` (default ``em.INIT_STD_TRAJECTORY``, 0.5 rad/s per element).
 
 Compare runs by ``episodes_to_target`` (the cumulative episodes at which the batch mean reward
 first reaches ``reward_target``) on the same environment.

@@ -13,9 +13,6 @@ import json
 import logging
 import sys
 
-# The baseline's exploration std in rad/s (bench/bench_em.py tuning); latents use the prior's.
-BASELINE_INIT_STD = 0.5
-
 
 def make_config(method: str, seed: int, iterations: int, batch_size: int, reward_target: float,
                 latent_dim: int = 3, prior: str = 'normal', overrides: dict | None = None,
@@ -23,12 +20,17 @@ def make_config(method: str, seed: int, iterations: int, batch_size: int, reward
     """The EMConfig of one run, shared by this CLI and the em_trainer node; ``em_config``
     names a configuration of em.em_config_overrides ('tuned' default, 'paper')."""
     from em_trainer.baseline import trajectory_space_config
-    from em_trainer.em import METHOD_TRAJECTORY_SPACE, EMConfig, em_config_overrides
+    from em_trainer.em import (
+        INIT_STD_TRAJECTORY,
+        METHOD_TRAJECTORY_SPACE,
+        EMConfig,
+        em_config_overrides,
+    )
     cfg = EMConfig(seed=seed, iterations=iterations, batch_size=batch_size,
                    latent_dim=latent_dim, prior=prior, reward_target=reward_target,
                    **em_config_overrides(em_config, batch_size))
     if method == METHOD_TRAJECTORY_SPACE:
-        cfg = trajectory_space_config(cfg, init_std=BASELINE_INIT_STD)
+        cfg = trajectory_space_config(cfg, init_std=INIT_STD_TRAJECTORY)
     elif method != cfg.method:
         raise ValueError(f'unknown method {method!r}')
     return dataclasses.replace(cfg, **(overrides or {}))

@@ -59,6 +59,9 @@ METHODS = (METHOD_LATENT, METHOD_TRAJECTORY_SPACE)
 KL_REFERENCE_SAMPLING = 'sampling'
 KL_REFERENCE_CURRENT = 'current'
 
+# Initial std of both policies' Gaussians when EMConfig.init_std is None (docs/em_tuning.md).
+INIT_STD_LATENT = 0.7
+INIT_STD_TRAJECTORY = 0.5  # rad/s per element of the 553-dim trajectory (the baseline)
 _LOG_RATIO_MAX = 20.0  # overflow guard on log(q/pi); far outside any trust region
 
 
@@ -82,20 +85,14 @@ class EMConfig:
     action_squash: str = SQUASH_AUTO
     """u -> alpha: 'auto' (identity for 'normal', tanh for 'uniform'), 'none', 'tanh', 'clip'."""
     init_std: Optional[float] = None
-    """Initial std of both policies' Gaussians; None: 0.7 for 'latent', 0.5 rad/s per element
-    for 'trajectory_space'.  0.7 (not the prior's 1.0) was tuned on the pybullet YuMi task with
-    the beta-VAE and InfoGAN (Na=3, N=48): it still covers most of the prior (tanh(N(0, 0.7^2))
-    spans ~(-0.9, 0.9) at 2 sigma) but wastes fewer early episodes on the prior's tails, and the
-    batch mean reward after 1200 episodes rose from ~0.46 to ~0.56 (VAE) and ~0.22 to ~0.29
-    (GAN) on seed 0."""
+    """Initial std of both policies' Gaussians; None: INIT_STD_LATENT (0.7) for 'latent',
+    INIT_STD_TRAJECTORY (0.5 rad/s per element) for 'trajectory_space' (docs/em_tuning.md)."""
     min_std: float = 0.01
     """Lower clamp of the policies' std (keeps exploration and log-probs finite)."""
     max_std: float = 2.0
     """Upper clamp of the policies' std."""
     kl_coef: float = 0.5
-    """Weight of the KL(q_phi || pi_theta) term in eq. (8).  With standardised advantages, 0.5
-    lets q_phi concentrate faster on the good actions (real YuMi task: ~0.46 vs ~0.26 mean reward
-    after 1200 episodes with the VAE); the step size stays bounded by e_kl_limit."""
+    """Weight of the KL(q_phi || pi_theta) term in eq. (8) (docs/em_tuning.md)."""
     kl_reference: str = KL_REFERENCE_SAMPLING
     """pi_theta in eq. (8)'s KL term: 'sampling' (the policy that drew the batch) or 'current'
     (re-evaluated after each M-step of the inner loop; differs only when inner_rounds > 1)."""
@@ -109,27 +106,22 @@ class EMConfig:
     e_kl_limit: Optional[float] = 1.0
     """Trust-region radius delta (nats) of the E-step, as TRPO's constraint: an epoch whose
     result has batch-mean KL(q_phi || pi_theta) > delta is undone (parameters and Adam state)
-    and the E-step ends.  Guards against the
-    unbounded ratio q/pi running away (seen as a sudden collapse late in training without it).
-    None: fixed epochs only, the plain penalty form of eq. (8)."""
+    and the E-step ends.  None: fixed epochs only, the plain penalty form of eq. (8)
+    (docs/em_tuning.md)."""
     e_minibatch: int = 32
     """E-step minibatch size."""
     e_lr: float = 3e-3
     """Adam learning rate of q_phi."""
     m_epochs: int = 12
-    """Minibatch epochs of the M-step per round, over the M-step buffer.  With 4 the CNN lagged
-    q_phi (KL(q || pi) after eq. (9) ~0.2-0.8 nats on the real task), which used up the E-step's
-    trust region (epochs cut after 0-5) and made q/pi a poor importance weight; 12 keeps the
-    residual ~0.05-0.3 and pi's image-only reward close to q's."""
+    """Minibatch epochs of the M-step per round, over the M-step buffer (docs/em_tuning.md)."""
     m_minibatch: int = 64
     """M-step minibatch size."""
     m_lr: float = 3e-3
     """Adam learning rate of pi_theta."""
     m_buffer_size: int = 512
-    """(image, z) pairs of the most recent iterations used by the M-step.  Eq. (9) needs no
-    actions or rewards, so q_phi can supervise pi_theta on earlier scenes too; batch_size
-    gives the paper's current-batch-only M-step.  512 (over 256) lowers pi_theta's KL to q_phi
-    on fresh scenes (less overfitting of the CNN to a few hundred images)."""
+    """(image, z) pairs of the most recent iterations used by the M-step (eq. (9) needs no
+    actions or rewards); batch_size gives the paper's current-batch-only M-step
+    (docs/em_tuning.md)."""
     value_epochs: int = 20
     """Minibatch epochs of the value regression V(z) -> r per iteration."""
     value_minibatch: int = 32
@@ -185,7 +177,7 @@ class EMConfig:
     def resolved_init_std(self) -> float:
         if self.init_std is not None:
             return float(self.init_std)
-        return 0.7 if self.method == METHOD_LATENT else 0.5
+        return INIT_STD_LATENT if self.method == METHOD_LATENT else INIT_STD_TRAJECTORY
 
     def to_dict(self) -> dict[str, Any]:
         d = dataclasses.asdict(self)
@@ -453,19 +445,22 @@ class EMTrainer:
         cfg, it = self.config, self.iteration
         t0 = time.perf_counter()
         n = cfg.batch_size
+        # Algorithm 1, step 1: sample states s_i ~ p(s) (N seeded scenes: image s_i, task z_i)
         seeds = scene_seeds(cfg.seed, it, n)
         images_raw, z_np = check_reset_output(*self.env.reset(seeds, True), n, True)
         images = downscale_images(images_raw, cfg.image_size)
         z = torch.from_numpy(z_np).to(torch.float32)
 
-        # Sample from pi_theta (Section 4.1: never from q_phi).
+        # Algorithm 1, step 2: sample actions alpha_i ~ pi_theta(.|s_i) (Section 4.1: never q_phi)
         with torch.no_grad():
             pi_mean, pi_log_std = self.pi(images)
         rng = rng_for(cfg.seed, 'em_actions', it)
         eps = torch.from_numpy(rng.standard_normal((n, self.action_space.dim)).astype(np.float32))
         u = pi_mean + pi_log_std.exp() * eps
         logp_old = diag_gaussian_log_prob(u, pi_mean, pi_log_std)
+        # Algorithm 1, step 3: generate motor actions tau_i <- g(alpha_i)
         alpha, traj = self.action_space.to_trajectories(u.numpy(), self.env.generate)
+        # Algorithm 1, step 4: obtain the rewards r_i <- r(s_i, tau_i)
         end, rewards_np, success_np = check_execute_output(
             *self.env.execute(traj, z_np), n)
         if on_episodes is not None:
@@ -473,6 +468,7 @@ class EMTrainer:
                                      end, rewards_np, success_np))
         rewards = torch.from_numpy(rewards_np).to(torch.float32)
 
+        # Advantages A = r - V(z) for eq. (8)
         with torch.no_grad():
             adv = rewards - self.value(z)
             adv_std = float(adv.std()) if n > 1 else 0.0
@@ -484,16 +480,20 @@ class EMTrainer:
         self._push_buffer(images, z)
         gen = torch_generator(cfg.seed, 'em_minibatch', it)
         kl_mean, kl_log_std = pi_mean, pi_log_std
+        # Algorithm 1, "repeat": inner_rounds rounds of (E-step, M-step)
         for round_ in range(cfg.inner_rounds):
             if round_ > 0 and cfg.kl_reference == KL_REFERENCE_CURRENT:
                 with torch.no_grad():
                     kl_mean, kl_log_std = self.pi(images)
+            # Algorithm 1, step 5: E-step, update q_phi (eq. 8)
             e_info = e_step(self.q, self.opt_q, z, u, logp_old, adv, kl_mean, kl_log_std, cfg,
                             gen)
+            # Algorithm 1, step 6: M-step, update pi_theta given q_phi (eq. 9)
             with torch.no_grad():
                 target_mean, target_log_std = self.q(self._buffer_z)
             m_info = m_step(self.pi, self.opt_pi, self._buffer_images, target_mean,
                             target_log_std, cfg, gen)
+        # Algorithm 1, step 7: update the value function V given {z_i, r_i}
         v_info = value_update(self.value, self.opt_value, z, rewards, cfg, gen)
         with torch.no_grad():
             pm, ps = self.pi(images)

@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# The whole test suite: lint, then pytest over tests/ (unit tests of every core and graph tests
+# The whole test suite: lint and types, then pytest over tests/ (unit tests of every core and graph tests
 # that start real node processes).  Run through `make test`, which does the set-up first.
 set -uo pipefail
 root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
@@ -9,6 +9,8 @@ source scripts/env.sh
 export ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST
 echo "[test] ruff (ament_flake8 settings)"
 ruff check . || exit 1
+echo "[test] mypy (latent_policy_common and the node modules; pyproject.toml [tool.mypy])"
+python -m mypy || exit 1
 echo "[test] pytest"
 python -m pytest tests "$@"
 rc=$?

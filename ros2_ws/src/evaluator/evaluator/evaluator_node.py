@@ -30,6 +30,7 @@ from __future__ import annotations
 from dataclasses import replace
 from pathlib import Path
 import time
+from typing import Any
 import uuid
 
 import numpy as np
@@ -88,7 +89,7 @@ def sampled_trajectories(settings: M.EvaluationSettings, latent_dim: int) -> int
 def settings_from_goal(goal) -> M.EvaluationSettings:
     """Goal fields -> EvaluationSettings; 0 / '' / empty take the paper's defaults."""
     base = M.EvaluationSettings()
-    kw = {'seed': int(goal.seed)}
+    kw: dict[str, Any] = {'seed': int(goal.seed)}
     if goal.measures:
         kw['measures'] = tuple(goal.measures)
     pairs = (('mmd_gamma', goal.gamma), ('interventions', goal.num_interventions),

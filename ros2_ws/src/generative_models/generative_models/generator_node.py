@@ -33,6 +33,7 @@ from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from std_msgs.msg import Float32MultiArray
 from trajectory_msgs.msg import JointTrajectory
 
+from generative_models.model import TrajectoryModel
 from generative_models.registry import (
     CheckpointError,
     ModelPathError,
@@ -90,9 +91,9 @@ class TrajectoryGeneratorNode(ManagedNode):
         self.lock = threading.Lock()
         # (resolved folder, weights sha256) -> model; bounded LRU, so requests for many
         # models (or one folder rewritten) cannot grow memory without limit
-        self.cache: OrderedDict[tuple[str, str], object] = OrderedDict()
+        self.cache: OrderedDict[tuple[str, str], TrajectoryModel] = OrderedDict()
         self.model_folder = ''
-        self.model = None
+        self.model: TrajectoryModel | None = None
         self.info_pub = self.create_publisher(ModelInfo, 'model_info', LATCHED)
         self.traj_pub = self.create_publisher(JointTrajectory, 'trajectory', RELIABLE)
         group = MutuallyExclusiveCallbackGroup()

@@ -19,7 +19,7 @@ import os
 from pathlib import Path
 import shutil
 import tempfile
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 
@@ -88,7 +88,7 @@ def load_dataset(path: str | os.PathLike, verify: bool = True, mmap: bool = Fals
         raise FileNotFoundError(f'{path} is not a demonstration data set (no metadata.json); '
                                 'build one with: build_demonstrations --output DIR')
     meta = read_json(path / 'metadata.json')
-    mode = 'r' if mmap else None
+    mode: Literal['r'] | None = 'r' if mmap else None
     arrays = {name: np.load(path / f'{name}.npy', mmap_mode=mode) for name in ARRAYS}
     ds = Dataset(metadata=meta, **arrays)
     contracts.check_trajectories(ds.trajectories[:1])

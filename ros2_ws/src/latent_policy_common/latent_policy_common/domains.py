@@ -24,7 +24,8 @@ class DomainClaim:
     """One claimed domain id; ``release()`` (or process exit) frees it."""
 
     def __init__(self, domain_id: int, fd: int):
-        self.domain_id, self._fd = domain_id, fd
+        self.domain_id = domain_id
+        self._fd: int | None = fd
 
     def release(self) -> None:
         if self._fd is not None:

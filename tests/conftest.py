@@ -22,6 +22,32 @@ from lp_testing import NodeProcess, RosClient, claim_domain_for_test  # noqa: E4
 # Never let any process of the suite send traffic beyond loopback.
 os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
 
+# A test that uses one of these fixtures starts node processes or an rclpy client: marked
+# `graph`, so `pytest -m "not graph"` is the ROS-free part of the suite.  Tests that need ROS
+# without these fixtures carry an explicit @pytest.mark.graph.
+GRAPH_FIXTURES = frozenset({'launch', 'ros_client', 'node_env', 'ros_domain_id'})
+# LP_BLOCK_ROS=1 (with -m "not graph") proves that run ROS-free: importing rclpy fails.
+ROS_MODULES = ('rclpy', 'rosidl_runtime_py', 'latent_policy_msgs', 'sensor_msgs', 'std_msgs',
+               'std_srvs', 'trajectory_msgs', 'geometry_msgs', 'diagnostic_msgs', 'lifecycle_msgs',
+               'builtin_interfaces', 'action_msgs')
+
+
+class _RosBlocker:
+    def find_spec(self, name, path=None, target=None):
+        if name.split('.')[0] in ROS_MODULES:
+            raise ImportError(f'{name} blocked (LP_BLOCK_ROS=1: a ROS-free run)')
+        return None
+
+
+if os.environ.get('LP_BLOCK_ROS') == '1':
+    sys.meta_path.insert(0, _RosBlocker())
+
+
+def pytest_collection_modifyitems(config, items):
+    for item in items:
+        if GRAPH_FIXTURES.intersection(getattr(item, 'fixturenames', ())):
+            item.add_marker(pytest.mark.graph)
+
 _counter = itertools.count()
 
 

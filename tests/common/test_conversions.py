@@ -9,12 +9,14 @@ from latent_policy_common import conversions as cv
 from latent_policy_common.dataset import Dataset, load_dataset, save_dataset
 
 
+@pytest.mark.graph  # builds ROS messages
 def test_tensor_round_trip():
     a = np.random.default_rng(0).normal(size=(4, 7, 79)).astype(np.float32)
     back = cv.msg_to_tensor(cv.tensor_to_msg(a))
     assert back.shape == a.shape and np.array_equal(back, a)
 
 
+@pytest.mark.graph  # builds ROS messages
 def test_tensor_shape_mismatch_rejected():
     msg = cv.tensor_to_msg(np.zeros((2, 3), np.float32))
     msg.shape = [4, 3]
@@ -22,6 +24,7 @@ def test_tensor_shape_mismatch_rejected():
         cv.msg_to_tensor(msg)
 
 
+@pytest.mark.graph  # builds ROS messages
 def test_image_round_trip():
     img = np.random.default_rng(1).integers(0, 255, (48, 64, 3), dtype=np.uint8)
     msg = cv.image_to_msg(img)
@@ -29,6 +32,7 @@ def test_image_round_trip():
     assert np.array_equal(cv.msg_to_image(msg), img)
 
 
+@pytest.mark.graph  # builds ROS messages
 def test_joint_trajectory_round_trip_and_timing():
     traj = np.random.default_rng(2).normal(size=contracts.TRAJECTORY_SHAPE).astype(np.float32)
     msg = cv.trajectory_to_joint_trajectory(traj)
@@ -74,6 +78,7 @@ def test_dataset_round_trip_refuses_overwrite_and_detects_corruption(tmp_path):
         load_dataset(path)
 
 
+@pytest.mark.graph  # builds ROS messages
 def test_camera_info_and_pose_round_trip():
     from yumi_sim_bridge.simulator import CAMERA_EYE, CAMERA_TARGET, camera_pose
     info = {'frame_id': 'camera', 'width': 64, 'height': 48, 'distortion_model': 'plumb_bob',

@@ -12,7 +12,10 @@ import time
 
 import pytest
 
-from latent_policy_common.node_runtime import ORPHAN_GRACE_S
+# Starts node processes (graph); node_runtime imports rclpy, so a ROS-free run skips this module.
+pytestmark = pytest.mark.graph
+ORPHAN_GRACE_S = pytest.importorskip('latent_policy_common.node_runtime',
+                                     exc_type=ImportError).ORPHAN_GRACE_S
 
 PARENT = textwrap.dedent("""
     import sys, time

@@ -15,6 +15,8 @@ import pytest
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / 'tools'))
 from msg_fill import filled, interface_class, interface_names, seed_of  # noqa: E402
 
+pytestmark = pytest.mark.graph  # every test here needs the generated interfaces
+
 REQUIRED_FIELDS = {
     ('msg', 'Float32Tensor'): {'shape', 'data'},
     ('msg', 'Episode'): {'header', 'iteration', 'observation', 'task_state', 'latent_action',

@@ -90,6 +90,7 @@ def test_paper_settings_still_valid():
     assert (s.mmd_gamma, s.l3_epsilon, s.intervention_range) == (15.0, 0.2, None)
 
 
+@pytest.mark.graph  # node_runtime needs rclpy
 def test_confined_path():
     pytest.importorskip('rclpy')
     from latent_policy_common.node_runtime import confined_path

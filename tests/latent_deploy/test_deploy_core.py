@@ -65,6 +65,7 @@ def test_bundle_acts_as_the_trainer_and_detects_tampering(tiny_policy, tmp_path)
         PolicyBundle(out)
 
 
+@pytest.mark.graph  # builds ROS messages
 def test_controller_trajectory_round_trip_and_validation():
     from builtin_interfaces.msg import Duration
 

@@ -1,4 +1,4 @@
-"""L3's train/test split (issue 16, mistake 3): the affine map is fitted on the l3_train points
+"""L3's train/test split: the affine map is fitted on the l3_train points
 only and its MSE measured on the held-out rest (Section 5.2.2: 350 of 500 points for the fit).
 
 Known answer: every neighbourhood is exactly affine on its training points, and the held-out
@@ -12,8 +12,8 @@ import numpy as np
 import pytest
 
 from evaluator import metrics as M
-from evaluator.settings import rng_for
 from latent_policy_common import contracts
+from latent_policy_common.seeding import rng_for
 
 LATENT_DIM = 3
 # Offsets of the held-out points on the metric components (x, y, yaw) ...

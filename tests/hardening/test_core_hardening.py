@@ -1,4 +1,4 @@
-"""ROS-free pieces of the hardening (issue 14): model folders confined to models_dir and keyed by
+"""ROS-free pieces of the hardening: model folders confined to models_dir and keyed by
 what is on disk, spec validation, request paths, settings bounds, and the cooperative cancel hooks
 of the evaluator's long loops (results bit-identical with the hook, abandoned when it raises)."""
 from __future__ import annotations
@@ -90,6 +90,7 @@ def test_paper_settings_still_valid():
     assert (s.mmd_gamma, s.l3_epsilon, s.intervention_range) == (15.0, 0.2, None)
 
 
+@pytest.mark.graph  # node_runtime needs rclpy
 def test_confined_path():
     pytest.importorskip('rclpy')
     from latent_policy_common.node_runtime import confined_path

@@ -10,13 +10,13 @@ Bad goals get STATUS_INVALID_GOAL and the reason; cancel stops at the next itera
 with the checkpoint on disk (the run resumes from its folder, and the log says where it resumed);
 a peer that stops answering gives STATUS_PEER_UNAVAILABLE with the service's name, not a hang.
 
-Checked before any work (issue 14): ``output_dir`` must lie inside ``results_root`` when that is
-set (a relative one is taken from it), have no name over 255 bytes and be writable; a folder
-whose newest checkpoint does not load is refused with its path; ``reward_target`` must be a
+Checked before any work (docs/design.md "Limits"): ``output_dir`` must lie inside ``results_root``
+when that is set (a relative one is taken from it), have no name over 255 bytes and be writable; a
+folder whose newest checkpoint does not load is refused with its path; ``reward_target`` must be a
 finite number in [0, 1]; ``iterations`` <= ``max_iterations`` (10000) and ``batch_size`` <=
-``max_batch_size`` (1024 episodes: one reset/generate/execute request each, within the
-simulator's and generator's own limits).  Writable parameters (applied at run time):
-peer_timeout, publish_images; the others are read-only.
+``max_batch_size`` (1024 episodes: one reset/generate/execute request each, within the simulator's
+and generator's own limits). Writable parameters (applied at run time): peer_timeout,
+publish_images; the others are read-only.
 """
 from __future__ import annotations
 
@@ -139,7 +139,12 @@ class EMTrainerNode(Node):
                                           'Most episodes per iteration', read_only=True,
                                           integer_range=(2, 1 << 20)))
         threads = int(declare(self, 'threads', 1, 'Torch CPU threads', read_only=True))
-        self.device = declare(self, 'device', 'cpu', 'Torch device (reserved)', read_only=True)
+        # Accepted so that every node of a campaign takes its --device; EM itself always trains
+        # on the CPU (its networks are small and each iteration waits on the simulator); the
+        # GPU paths are the generative models' training and the trajectory_generator node.
+        self.device = declare(self, 'device', 'cpu',
+                              'Ignored: EM trains on the CPU (the campaign passes its --device '
+                              'to every node)', read_only=True)
         import torch
         torch.set_num_threads(max(1, threads))
         self.reset_srv = ServiceCaller(self, ResetScenes, 'reset_scenes', timeout)

@@ -33,6 +33,7 @@ from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from std_msgs.msg import Float32MultiArray
 from trajectory_msgs.msg import JointTrajectory
 
+from generative_models.model import TrajectoryModel
 from generative_models.registry import (
     CheckpointError,
     ModelPathError,
@@ -88,10 +89,11 @@ class TrajectoryGeneratorNode(ManagedNode):
         import torch
         torch.set_num_threads(max(1, threads))
         self.lock = threading.Lock()
-        # (resolved folder, weights sha256) -> model; bounded LRU (issue 14, defects 1-2)
-        self.cache: OrderedDict[tuple[str, str], object] = OrderedDict()
+        # (resolved folder, weights sha256) -> model; bounded LRU, so requests for many
+        # models (or one folder rewritten) cannot grow memory without limit
+        self.cache: OrderedDict[tuple[str, str], TrajectoryModel] = OrderedDict()
         self.model_folder = ''
-        self.model = None
+        self.model: TrajectoryModel | None = None
         self.info_pub = self.create_publisher(ModelInfo, 'model_info', LATCHED)
         self.traj_pub = self.create_publisher(JointTrajectory, 'trajectory', RELIABLE)
         group = MutuallyExclusiveCallbackGroup()

@@ -267,3 +267,71 @@ def test_tiny_campaign_on_a_dask_cluster_survives_a_killed_worker(tmp_path, node
                 os.killpg(p.pid, signal.SIGKILL)
                 p.wait(10)
         clean_fastdds_shm()
+
+
+def _unshare_works() -> bool:
+    try:
+        return subprocess.run(['unshare', '-m', '--propagation', 'private', 'true'],
+                              capture_output=True, timeout=10).returncode == 0
+    except (FileNotFoundError, subprocess.TimeoutExpired):
+        return False
+
+
+@pytest.mark.timeout(300)
+@pytest.mark.skipif(not _unshare_works(), reason='needs unshare -m (a private mount namespace) '
+                                                  'to give one worker another file system')
+def test_a_campaign_folder_a_worker_cannot_see_is_refused(tmp_path):
+    """Two real workers; one runs in a mount namespace where a tmpfs hides the campaign folder
+    (as on a cluster node without the shared file system): the start-up check names it."""
+    from latent_campaign.executor import Executor, SharedFolderError
+    dask = str(Path(os.environ['VIRTUAL_ENV']) / 'bin' / 'dask')
+    shared = tmp_path / 'shared'
+    folder = shared / 'camp'
+    folder.mkdir(parents=True)
+    sched_file = tmp_path / 'scheduler.json'
+    procs = []
+    common = ['--host', '127.0.0.1', '--nthreads', '1', '--no-dashboard',
+              '--dashboard-address', '127.0.0.1:0', '--memory-limit', '0']
+    try:
+        procs.append(subprocess.Popen(
+            [dask, 'scheduler', '--host', '127.0.0.1', '--port', '0', '--no-dashboard',
+             '--dashboard-address', '127.0.0.1:0', '--scheduler-file', str(sched_file)],
+            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True))
+        end = time.monotonic() + 120
+        while not sched_file.is_file():
+            assert procs[0].poll() is None and time.monotonic() < end
+            time.sleep(0.2)
+        time.sleep(0.5)
+        address = json.loads(sched_file.read_text())['address']
+        procs.append(subprocess.Popen([dask, 'worker', address, *common, '--name', 'sees'],
+                                      stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                                      start_new_session=True))
+        hide = (f'mount -t tmpfs none {shared} && exec {dask} worker {address} '
+                f'{" ".join(common)} --name blind')
+        procs.append(subprocess.Popen(['unshare', '-m', '--propagation', 'private', 'sh', '-c',
+                                       hide], stdout=subprocess.DEVNULL,
+                                      stderr=subprocess.DEVNULL, start_new_session=True))
+        ex = Executor(address, 2)
+        try:
+            end = time.monotonic() + 120
+            while len(ex.client.scheduler_info(n_workers=-1)['workers']) < 2:
+                assert time.monotonic() < end, 'the two workers never joined'
+                time.sleep(0.2)
+            with pytest.raises(SharedFolderError, match='not visible to the workers') as err:
+                ex.check_shared_folder(folder, 'token-1')
+            names = {w['name'] for w in ex.client.scheduler_info(n_workers=-1)['workers']
+                     .values()}
+            assert names == {'sees', 'blind'}
+            blind = [a for a, w in ex.client.scheduler_info(n_workers=-1)['workers'].items()
+                     if w['name'] == 'blind']
+            sees = [a for a, w in ex.client.scheduler_info(n_workers=-1)['workers'].items()
+                    if w['name'] == 'sees']
+            assert blind[0] in str(err.value) and sees[0] not in str(err.value)
+            assert not list(folder.glob('.shared-*'))  # the probe is removed again
+        finally:
+            ex.close()
+    finally:
+        for p in reversed(procs):
+            if p.poll() is None:
+                os.killpg(p.pid, signal.SIGKILL)
+                p.wait(10)

@@ -123,3 +123,14 @@ def tiny_models(demo_dataset, tmp_path_factory):
         train(spec, demo_dataset, models / model_id, config=cfg, seed=0, device='cpu',
               threads=1)
     return models
+
+
+@pytest.fixture(scope='module')
+def one_torch_thread_module():
+    """torch at one thread for a module's tests: the 2 shared cores stall when oversubscribed,
+    and one thread keeps float results independent of the machine's core count."""
+    import torch
+    before = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(before)

@@ -29,11 +29,8 @@ from evaluator_synthetic import (  # noqa: E402
 
 
 @pytest.fixture(scope='module', autouse=True)
-def one_torch_thread():
-    before = torch.get_num_threads()
-    torch.set_num_threads(1)
+def _one_torch_thread(one_torch_thread_module):
     yield
-    torch.set_num_threads(before)
 
 
 # --- the stream table ---------------------------------------------------------------------------

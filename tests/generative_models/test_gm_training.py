@@ -24,12 +24,8 @@ GAN_SPEC = grid.make_spec('infogan', 2, info_lambda=1.5, model_id='GAN2')
 
 
 @pytest.fixture(scope='module', autouse=True)
-def one_torch_thread():
-    """The test machine's 2 cores are shared: one thread avoids oversubscription stalls."""
-    before = torch.get_num_threads()
-    torch.set_num_threads(1)
+def _one_torch_thread(one_torch_thread_module):
     yield
-    torch.set_num_threads(before)
 
 
 @pytest.fixture(scope='module')

@@ -12,7 +12,10 @@ import time
 import pytest
 
 from latent_campaign.processes import executable_path
+from latent_campaign.profiles import TINY
 from lp_testing import GOLDEN_TINY, campaign_results
+
+TINY_MODELS = frozenset(TINY.models)  # policies/<model>/<seed>: the policies stage's runs
 
 pytestmark = pytest.mark.slow
 
@@ -40,15 +43,16 @@ def test_tiny_campaign_killed_mid_stage_resumes_and_reports(tmp_path, node_env):
     deadline = time.monotonic() + 300
     # Kill it hard while the policy stage runs: its bag is open, its nodes are up and a run
     # has written its first iteration, with runs still to go.
-    def runs_done():
-        return len(list((folder / 'policies').glob('*/*/run.json')))
+    def runs_done():  # of the policies stage (the baseline and faithful-EM jobs overlap it)
+        return len([p for p in (folder / 'policies').glob('*/*/run.json')
+                    if p.parent.parent.name in TINY_MODELS])
 
     # (Policy jobs may start, and finish, before the last evaluation ends: wait for both, and
     # for a run that is mid-way.)
     while not (_stage_status(folder).get('policies') == 'running' and
                _stage_status(folder).get('evaluation') == 'done' and
                [p for p in (folder / 'policies').glob('*/*/log.jsonl')
-                if not (p.parent / 'run.json').exists()]):
+                if p.parent.parent.name in TINY_MODELS and not (p.parent / 'run.json').exists()]):
         assert proc.poll() is None, (folder.parent / 'camp.out').read_text()[-3000:]
         assert time.monotonic() < deadline, 'campaign never reached the policies stage'
         time.sleep(0.05)

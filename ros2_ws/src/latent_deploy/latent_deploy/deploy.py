@@ -352,6 +352,10 @@ def main(argv=None) -> int:
             for k in ('policy', 'generate', 'sent', 'execute', 'total'):
                 summary[f'median_latency_{k}_s'] = float(np.median(
                     [r['latency_s'][k] for r in done]))
+        # The recorder may lag the last outcome by a moment: let it take every outcome of a
+        # completed trial before the graph stops (as the campaign's jobs do).
+        from latent_campaign.jobs import catch_up_recorder
+        catch_up_recorder(g, 'scene_outcome', len(done), timeout=30.0)
         if not summary['lost']:
             for label in ('deactivate', 'cleanup'):
                 for n in reversed(MANAGED):

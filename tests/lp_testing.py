@@ -24,7 +24,7 @@ def claim_domain_for_test(index: int):
     flock per id, so two pytest processes, or a test beside a campaign, never share one);
     ``.domain_id``, ``.release()``."""
     from latent_policy_common.domains import claim_domain_id
-    return claim_domain_id(1 + (os.getpid() * 7 + index) % 200)
+    return claim_domain_id(1 + (os.getpid() * 7 + index) % 100)
 
 
 GOLDEN_TINY = ROOT / 'tests' / 'latent_campaign' / 'golden_tiny.json'

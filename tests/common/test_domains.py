@@ -30,5 +30,9 @@ def test_claims_are_exclusive_across_processes_and_freed_by_exit(tmp_path, monke
         holder.stdin.close()
         holder.wait(10)
     assert domains.claim_domain_id(57).domain_id == 57  # the holder exited: its lock is gone
-    assert domains.claim_domain_id(200).domain_id == 200
-    assert domains.claim_domain_id(201).domain_id in range(1, 201)  # wraps around
+    last = domains.LAST_ID
+    assert domains.claim_domain_id(last).domain_id == last
+    assert domains.claim_domain_id(last + 1).domain_id == domains.FIRST_ID  # wraps around
+    # every id's RTPS ports lie below the kernel's ephemeral ports
+    lo = int(open('/proc/sys/net/ipv4/ip_local_port_range').read().split()[0])
+    assert 7400 + 250 * (last + 1) <= lo

@@ -91,7 +91,7 @@ class Campaign:
         self.manifest = Manifest.open(folder, profile, list(STAGES))
         self.name = ''.join(c if c.isalnum() else '_' for c in folder.resolve().name)
         self.domain_id = int(os.environ.get('LP_CAMPAIGN_DOMAIN_ID',
-                                            1 + zlib.crc32(str(folder.resolve()).encode()) % 200))
+                                            1 + zlib.crc32(str(folder.resolve()).encode()) % 100))
         self.logs = folder / 'logs'
         self.logs.mkdir(exist_ok=True)
         self.ex = None  # latent_campaign.executor.Executor while jobs run

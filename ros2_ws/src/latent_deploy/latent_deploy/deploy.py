@@ -287,7 +287,7 @@ def main(argv=None) -> int:
     domain = args.domain_id or int(os.environ.get('LP_DEPLOY_DOMAIN_ID', 0))
     if not domain:  # a free one near the output folder's hash, held while the graph runs
         from latent_policy_common.domains import claim_domain_id
-        claim = claim_domain_id(1 + zlib.crc32(str(out.resolve()).encode()) % 200)
+        claim = claim_domain_id(1 + zlib.crc32(str(out.resolve()).encode()) % 100)
         domain = claim.domain_id
 
     from latent_campaign.graph import Graph

@@ -7,7 +7,7 @@ then discover each other and answer each other's requests.  ``claim_domain_id`` 
 exclusive ``flock`` on ``<lock dir>/<id>.lock`` (``LP_DOMAIN_LOCK_DIR``, default
 /tmp/lp-ros-domains) and keeps it until the claim is released (or every process holding the
 descriptor ends: the kernel drops the lock), so concurrent claims on one host never share an
-id.  Ids 1..200 (ROS 2 allows 0..232 on Linux; 0 is everyone's default).
+id.  Ids 1..100 (0 is everyone's default).
 """
 from __future__ import annotations
 
@@ -15,7 +15,9 @@ import fcntl
 import os
 from pathlib import Path
 
-FIRST_ID, LAST_ID = 1, 200  # above ~101 the DDS ports may meet the ephemeral range; 200 held up
+# RTPS ports are 7400 + 250 * id + ...: up to id 100 they stay below Linux's ephemeral range
+# (32768..), so no kernel-assigned socket can sit on a domain's port (ROS 2 advises 0..101).
+FIRST_ID, LAST_ID = 1, 100
 DEFAULT_LOCK_DIR = '/tmp/lp-ros-domains'  # docker/compose.yaml shares it between containers
 
 
@@ -57,7 +59,7 @@ class DomainClaim:
 def claim_domain_id(start: int | None = None) -> DomainClaim:
     """The first free id from ``start`` (default: derived from the PID), wrapping around.
 
-    Raises RuntimeError when all 200 are held.
+    Raises RuntimeError when all of them are held.
     """
     folder = lock_dir()
     span = LAST_ID - FIRST_ID + 1

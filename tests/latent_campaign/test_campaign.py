@@ -47,10 +47,9 @@ def test_tiny_campaign_killed_mid_stage_resumes_and_reports(tmp_path, node_env):
         return len([p for p in (folder / 'policies').glob('*/*/run.json')
                     if p.parent.parent.name in TINY_MODELS])
 
-    # (Policy jobs may start, and finish, before the last evaluation ends: wait for both, and
-    # for a run that is mid-way.)
+    # (Policy jobs start as their model's evaluation ends, so the evaluation stage may still be
+    # running, e.g. one whose job is being retried: the kill needs only a run that is mid-way.)
     while not (_stage_status(folder).get('policies') == 'running' and
-               _stage_status(folder).get('evaluation') == 'done' and
                [p for p in (folder / 'policies').glob('*/*/log.jsonl')
                 if p.parent.parent.name in TINY_MODELS and not (p.parent / 'run.json').exists()]):
         assert proc.poll() is None, (folder.parent / 'camp.out').read_text()[-3000:]
@@ -59,7 +58,8 @@ def test_tiny_campaign_killed_mid_stage_resumes_and_reports(tmp_path, node_env):
     proc.send_signal(signal.SIGKILL)
     proc.wait(30)
     status = _stage_status(folder)
-    assert [status[s] for s in ('dataset', 'models', 'evaluation')] == ['done'] * 3
+    assert [status[s] for s in ('dataset', 'models')] == ['done'] * 2
+    assert status['evaluation'] in ('running', 'done')
     assert status['policies'] == 'running'
     assert runs_done() < 6
     finished_models = sorted(p.name for p in (folder / 'models').iterdir())

@@ -42,6 +42,8 @@ from evaluator.mmd import (
 from evaluator.settings import DIP_SCORE_MEAN_MMD, EvaluationSettings
 from latent_policy_common.seeding import rng_for
 
+CHUNK_BYTES = 32 << 20  # most bytes of pooled kernels per chunk of permutation tests
+
 
 @dataclass
 class DisentanglementResult:
@@ -113,7 +115,12 @@ def disentanglement(generated: Mapping[tuple[int, int], np.ndarray],
     pval = np.empty((n_tests, n_s))
     # One chunk = up to mmd_chunk (test, component) kernels; the N_s kernels of a test share
     # its splits, so each test costs one (N_s 2n x 2n) @ (2n x B) product.
-    tests_per_chunk = max(1, settings.mmd_chunk // n_s)
+    # Capped at about CHUNK_BYTES of kernels: a chunk's arrays are fresh memory, and first-touch
+    # page faults (about 1 s per 100 MB here) would space the cancel checks seconds apart.
+    # Results do not depend on the chunking (each test has its own permutation stream).
+    big_m = len(next(iter(generated.values()))) + len(next(iter(training.values())))
+    tests_per_chunk = max(1, min(settings.mmd_chunk // n_s,
+                                 CHUNK_BYTES // (8 * n_s * big_m * big_m)))
     for start in range(0, n_tests, tests_per_chunk):
         if check_cancel is not None:
             check_cancel()

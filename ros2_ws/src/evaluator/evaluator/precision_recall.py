@@ -101,24 +101,28 @@ def _up32(x: np.ndarray) -> np.ndarray:
 class _Prepared:
     """One set: original rows, augmented float32 GEMM factors, float32 squared norms."""
 
-    def __init__(self, x: np.ndarray, mu: np.ndarray, scale: float) -> None:
+    def __init__(self, x: np.ndarray, mu: np.ndarray, scale: float,
+                 check_cancel: Callable[[], None]) -> None:
         self.x = x  # original values: the float64 re-checks read these
         n, d = x.shape
-        a = np.empty((n, d), dtype=np.float32)
+        # Filled chunk by chunk with a cancel check between (first-touch page faults of the
+        # two fresh float32 copies cost about 1 s per 100 MB on these machines).
+        self.left = np.empty((n, d + 2), dtype=np.float32)   # [a, |a|^2, 1]
+        self.right = np.empty((n, d + 2), dtype=np.float32)  # [-2a, 1, |a|^2]
         na = np.empty(n)
         for r0 in range(0, n, 2048):  # float64 only per chunk
-            c = x[r0:r0 + 2048] - mu
+            check_cancel()
+            r1 = min(n, r0 + 2048)
+            c = x[r0:r1] - mu
             c *= scale
-            a[r0:r0 + 2048] = c
-            c[:] = a[r0:r0 + 2048]
-            na[r0:r0 + 2048] = np.einsum('ij,ij->i', c, c)  # squares of float32 exact in float64
+            a = self.left[r0:r1, :d]
+            a[...] = c
+            c[:] = a
+            na[r0:r1] = np.einsum('ij,ij->i', c, c)  # squares of float32 exact in float64
+            np.multiply(a, -2.0, out=self.right[r0:r1, :d])
         self.n2 = na.astype(np.float32).astype(np.float64)  # the norms the GEMM uses
-        self.left = np.empty((n, d + 2), dtype=np.float32)   # [a, |a|^2, 1]
-        self.left[:, :d] = a
         self.left[:, d] = self.n2
         self.left[:, d + 1] = 1.0
-        self.right = np.empty((n, d + 2), dtype=np.float32)  # [-2a, 1, |a|^2]
-        np.multiply(a, -2.0, out=self.right[:, :d])
         self.right[:, d] = 1.0
         self.right[:, d + 1] = self.n2
 
@@ -203,7 +207,7 @@ class _Problem:
         self.scale = 2.0 ** -e
         self.s2 = self.scale * self.scale  # exact: D32 ~ D * s2
         self.c = _error_coefficient(d)
-        self.sets = [_Prepared(s, mu, self.scale) for s in sets]
+        self.sets = [_Prepared(s, mu, self.scale, self.check_cancel) for s in sets]
         self.ops = (_NumpyBlocks(*self.sets) if device is None
                     else _TorchBlocks(device, *self.sets))
 
@@ -224,26 +228,37 @@ class _Radii:
 
     ``exact(idx)`` gives the reference k-th smallest D of rows idx (float64, original units)
     from the row's candidates within 2E of its k-th float32 value (computed once per row).
+    The candidates come in row buckets (rows b*row_batch ... (b+1)*row_batch - 1, each bucket's
+    parts in the order they were found); they are sorted and reduced bucket by bucket, with a
+    cancel check between buckets (near-duplicate samples can give each row thousands).
     """
 
-    def __init__(self, p: _Problem, a: int, k: int, rows: np.ndarray, cols: np.ndarray,
-                 vals: np.ndarray) -> None:
+    def __init__(self, p: _Problem, a: int, k: int, row_batch: int,
+                 buckets: list[list[tuple[np.ndarray, np.ndarray, np.ndarray]]]) -> None:
         s = p.sets[a]
         n = len(s)
-        order = _sort_by_row_then_value(rows, vals)
-        rows, cols, vals = rows[order], cols[order], vals[order].astype(np.float64)
-        starts = np.searchsorted(rows, np.arange(n))
-        counts = np.diff(np.append(starts, len(rows)))
-        if np.any(counts < k):  # cannot happen: the subset's k nearest are always kept
-            raise AssertionError('precision_recall: fewer than k candidates in a row')
-        first_k = (starts[:, None] + np.arange(k)[None, :]).ravel()
-        v_k = vals[starts + k - 1]
-        e_k = p.bound(a, rows[first_k], a, cols[first_k]).reshape(n, k).max(axis=1)
-        # k candidates have D <= v_k + e_k; every D >= its float32 value - E
+        v_k, e_k = np.empty(n), np.empty(n)
+        kept_rows, kept_cols = [], []
+        for b, parts in enumerate(buckets):
+            p.check_cancel()
+            r0, r1 = b * row_batch, min(n, (b + 1) * row_batch)
+            rows, cols, vals = (np.concatenate([q[c] for q in parts]) for c in range(3))
+            order = _sort_by_row_then_value(rows, vals)
+            rows, cols, vals = rows[order], cols[order], vals[order].astype(np.float64)
+            starts = np.searchsorted(rows, np.arange(r0, r1))
+            counts = np.diff(np.append(starts, len(rows)))
+            if np.any(counts < k):  # cannot happen: the subset's k nearest are always kept
+                raise AssertionError('precision_recall: fewer than k candidates in a row')
+            first_k = (starts[:, None] + np.arange(k)[None, :]).ravel()
+            v_k[r0:r1] = vals[starts + k - 1]
+            # k candidates have D <= v_k + e_k; every D >= its float32 value - E
+            e_k[r0:r1] = p.bound(a, rows[first_k], a, cols[first_k]).reshape(-1, k).max(axis=1)
+            keep = vals <= v_k[rows] + e_k[rows] + p.bound(a, rows, a, cols)
+            kept_rows.append(rows[keep])
+            kept_cols.append(cols[keep])
         self.hi = v_k + e_k
         self.lo = v_k - (p.c * (s.n2 + s.n2.max()) + _ETA)
-        keep = vals <= self.hi[rows] + p.bound(a, rows, a, cols)
-        self.rows, self.cols = rows[keep], cols[keep]
+        self.rows, self.cols = np.concatenate(kept_rows), np.concatenate(kept_cols)
         self.starts = np.searchsorted(self.rows, np.arange(n + 1))
         self.k, self.x = k, s.x
         self.value = np.full(n, np.nan)
@@ -274,6 +289,7 @@ def _radius_candidates(p: _Problem, a: int, k: int, row_batch: int, col_batch: i
     pos[sub] = np.arange(len(sub))
     u = np.empty(n)
     for r0 in range(0, n, row_batch):
+        p.check_cancel()
         r1 = min(n, r0 + row_batch)
         d = _sub_block(ops, a, r0, r1, sub)
         rows = np.arange(r0, r1)
@@ -281,8 +297,10 @@ def _radius_candidates(p: _Problem, a: int, k: int, row_batch: int, col_batch: i
         ops.set_inf(d, rows[hit] - r0, pos[rows[hit]])
         u[r0:r1] = ops.kth_smallest(d, k)
     thr = _up32(u + 2.0 * (p.c * (s.n2 + nmax) + _ETA))
-    # 2. Every pair under its row's threshold, each j >= i block serving rows i and j.
-    parts = []
+    # 2. Every pair under its row's threshold, each j >= i block serving rows i and j;
+    # the (row, col, value) parts go to the bucket of their rows (r // row_batch).
+    buckets: list[list[tuple[np.ndarray, np.ndarray, np.ndarray]]] = [
+        [] for _ in range(0, n, row_batch)]
     for r0 in range(0, n, row_batch):
         r1 = min(n, r0 + row_batch)
         for c0 in range(r0, n, col_batch):
@@ -294,14 +312,17 @@ def _radius_candidates(p: _Problem, a: int, k: int, row_batch: int, col_batch: i
                 idx = np.arange(lo, hi)
                 ops.set_inf(d, idx - r0, idx - c0)
             i, j, v = ops.under(d, thr[r0:r1], per_row=True)
-            parts.append((i + r0, j + c0, v))
+            buckets[r0 // row_batch].append((i + r0, j + c0, v))
             j0 = max(r1, c0) - c0  # columns outside the row block: also rows of their own
             if j0 < c1 - c0:
                 i, j, v = ops.under(d, thr[c0 + j0:c1], per_row=False, col0=j0)
-                parts.append((j + c0, i + r0, v))
+                rows, b = j + c0, (j + c0) // row_batch
+                for bb in range((c0 + j0) // row_batch, (c1 - 1) // row_batch + 1):
+                    m = b == bb
+                    buckets[bb].append((rows[m], i[m] + r0, v[m]))
             del d
     # 3. Intervals from the k-th float32 value; exact values later, for the rows that need them.
-    return _Radii(p, a, k, *(np.concatenate([q[c] for q in parts]) for c in range(3)))
+    return _Radii(p, a, k, row_batch, buckets)
 
 
 def _kth_radius_sq(p: _Problem, a: int, k: int, row_batch: int, col_batch: int) -> np.ndarray:

@@ -97,14 +97,11 @@ class Graph:
         raise TimeoutError(f'action server {client._action_name} did not appear within '
                            f'{timeout:.0f} s')
 
-    def call(self, client, request, timeout: float = 120.0):
-        ev = threading.Event()
-        fut = client.call_async(request)
-        fut.add_done_callback(lambda _f: ev.set())
-        if not ev.wait(timeout):
-            client.remove_pending_request(fut)
-            raise TimeoutError(f'{client.srv_name} did not answer within {timeout:.0f} s')
-        return fut.result()
+    def call(self, client, request, timeout: float = 120.0, resend_after: float | None = 10.0):
+        """The response to ``request`` (``node_runtime.call_service``: the request is re-sent
+        when unanswered after ``resend_after`` s; None for one that must go out once)."""
+        from latent_policy_common.node_runtime import call_service
+        return call_service(client, request, timeout, resend_after, log=log)
 
     def run_action(self, client, goal, feedback=None, timeout: float = 3600.0):
         """Send a goal, forward feedback, and return the result (raises on rejection)."""

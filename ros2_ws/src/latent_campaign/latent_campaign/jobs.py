@@ -464,7 +464,7 @@ def showcase_job(ctx: JobContext, stage: str, best: dict) -> dict:
         e = g.call(execute, ExecuteTrajectories.Request(
             num_trajectories=1, num_joints=contracts.NUM_JOINTS, num_steps=contracts.NUM_STEPS,
             trajectories=best['trajectory'], task_states=to_float64_list(best['task_state']),
-            as_motion=True), timeout=60.0)
+            as_motion=True), timeout=60.0, resend_after=None)  # a motion plays once
         if e.status != 0:
             raise JobError(f'showcase motion failed: {e.message}')
         stop_recording(g)

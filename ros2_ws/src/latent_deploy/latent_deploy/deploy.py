@@ -97,7 +97,8 @@ class DeployedGraph:
         from lifecycle_msgs.srv import ChangeState
         before = self.state(node)
         ok = self.g.call(self.change[node], ChangeState.Request(
-            transition=Transition(label=label)), timeout=120.0).success
+            transition=Transition(label=label)), timeout=120.0,
+            resend_after=None).success  # a transition is not idempotent
         after = self.state(node)
         say(f'{node}: {before} --{label}--> {after}')
         if not ok:

@@ -2,8 +2,10 @@
 
 - ``run_node(factory)``: the Jazzy shutdown idiom (demos@jazzy talker.py) with a
   multi-threaded executor, so a node can call other nodes' services from its own callbacks;
-- ``ServiceCaller``: a blocking service call with a timeout that gives a clear error instead of a
-  hang when a peer stops answering;
+- ``call_service(client, request, timeout, resend_after)``: the one blocking service call with a
+  timeout (the client's node spun by another thread), which re-sends an idempotent request
+  whose response was lost; ``ServiceCaller`` wraps it for a node's calls to its peers, with a
+  clear error instead of a hang when a peer stops answering;
 - ``declare(node, name, default, description, read_only, ...)``: parameter with a descriptor
   (and an integer / floating-point range that rclpy enforces);
 - ``live_parameters(node, {name: apply})``: writable parameters applied at run time by on-set
@@ -286,13 +288,67 @@ def run_node(factory: Callable[[], Node], args=None, num_threads: int = 4) -> No
         rclpy.try_shutdown()
 
 
-class ServiceCaller:
-    """Blocking calls to a service from inside another callback (needs a multi-threaded
-    executor and a reentrant callback group, which this sets up)."""
+# rmw_fastrtps drops a service response ("client will not receive response") when the server
+# has not matched the client's response reader within its writer's max_blocking_time (100 ms).
+# On a loaded machine that happens to a first call after discovery, and DDS never resends it:
+# a call that stays unanswered this long is sent again (the window doubles each time).
+RESEND_AFTER_S = 10.0
 
-    def __init__(self, node: Node, srv_type, name: str, timeout: float = 120.0):
+
+def call_service(client, request, timeout: float, resend_after: float | None = None,
+                 poll: Callable[[], None] | None = None, log: logging.Logger | None = None):
+    """Send ``request`` on ``client`` and block until its response; the client's node must be
+    spun by another thread (a multi-threaded executor, or the campaign's spin thread).
+
+    ``resend_after``: the service is idempotent (its answer depends on the request only), so a
+    request unanswered after that many seconds is sent again (then after twice as long, ...);
+    the first response wins and the others are dropped.  ``poll()`` runs about once a second
+    while waiting (raise from it to give up).  Raises ``PeerUnavailableError`` after
+    ``timeout`` s or when the call fails."""
+    name = client.srv_name
+    end = time.monotonic() + timeout
+    done = threading.Event()
+    pending: list = []
+    window = resend_after
+    try:
+        while True:
+            future = client.call_async(request)
+            future.add_done_callback(lambda _f: done.set())
+            pending.append(future)
+            attempt_end = end if window is None else min(end, time.monotonic() + window)
+            while time.monotonic() < attempt_end:
+                if done.wait(min(1.0, max(0.0, attempt_end - time.monotonic()))):
+                    answered = next(f for f in pending if f.done())
+                    if answered.exception() is not None:
+                        raise PeerUnavailableError(f'service {name} failed: '
+                                                   f'{answered.exception()}')
+                    return answered.result()
+                if poll is not None:
+                    poll()
+            if window is None or time.monotonic() >= end:
+                raise PeerUnavailableError(f'service {name} did not answer within '
+                                           f'{timeout:.0f} s')
+            (log or logging.getLogger(__name__)).warning(
+                'service %s: no answer in %.0f s; sending the request again (a response '
+                'lost while discovery completes)', name, window)
+            window *= 2
+    finally:
+        for f in pending:
+            if not f.done():
+                client.remove_pending_request(f)
+
+
+class ServiceCaller:
+    """Blocking calls to a peer's service from inside another callback (needs a multi-threaded
+    executor; the client gets its own callback group).  The services called this way are
+    idempotent (generate, execute, reset with a seed, select a model), so an unanswered request
+    is re-sent after ``resend_after`` s (see ``call_service``)."""
+
+    def __init__(self, node: Node, srv_type, name: str, timeout: float = 120.0,
+                 resend_after: float | None = RESEND_AFTER_S):
         from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
         self.node, self.name, self.timeout = node, name, timeout
+        self.resend_after = resend_after
         self.client = node.create_client(srv_type, name,
                                          callback_group=MutuallyExclusiveCallbackGroup())
 
@@ -310,16 +366,7 @@ class ServiceCaller:
         t = self.timeout if timeout is None else timeout
         if not self.client.service_is_ready():
             self.wait(min(t, 30.0))
-        done = threading.Event()
-        future = self.client.call_async(request)
-        future.add_done_callback(lambda _f: done.set())
         start = time.monotonic()
-        if not done.wait(t):
-            self.client.remove_pending_request(future)
-            raise PeerUnavailableError(f'service {self.resolved_name} did not answer within '
-                                       f'{t:.0f} s')
-        if future.exception() is not None:
-            raise PeerUnavailableError(f'service {self.resolved_name} failed: '
-                                       f'{future.exception()}')
+        response = call_service(self.client, request, t, self.resend_after)
         self.last_latency = time.monotonic() - start
-        return future.result()
+        return response

@@ -14,8 +14,8 @@ ROOT = Path(__file__).resolve().parents[2]
 SRC = ROOT / 'ros2_ws' / 'src'
 # Modules allowed to import rclpy: the nodes, their rclpy plumbing, and the console entry point
 # that brings a graph up (deploy).  latent_campaign is left out while it is being reshaped.
-ROS_MODULES = {'node_runtime.py', 'managed.py', 'deploy.py'}
-NODE_PLUMBING = ('node_runtime', 'managed')
+ROS_MODULES = {'node_runtime.py', 'managed.py', 'peers.py', 'deploy.py'}
+NODE_PLUMBING = ('node_runtime', 'managed', 'peers')
 SKIP_PACKAGES = {'latent_campaign', 'latent_policy_msgs'}
 
 

@@ -1,7 +1,8 @@
 """Pure message <-> numpy conversions shared by the nodes (round-trip tested).
 
-This module and ``node_runtime`` are the only ROS-facing parts of latent_policy_common; they
-import message classes (this one: no rclpy) and are used by node modules only, never by cores.
+This module and the node plumbing (``node_runtime``, ``managed``, ``peers``) are the only
+ROS-facing parts of latent_policy_common; they import message classes (this one: no rclpy) and
+are used by node modules only, never by cores.
 Batched arrays travel as flat float32[] with their shape (docs/design.md "Graph");
 ``array.array('f', a.tobytes())`` is ~300x faster than assigning a numpy array to a field
 (shared/notes/ros2-from-wheels.md).

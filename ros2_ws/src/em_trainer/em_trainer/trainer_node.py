@@ -21,9 +21,9 @@ publish_images; the others are read-only.
 from __future__ import annotations
 
 import math
+from pathlib import Path
 import time
 
-import numpy as np
 from rclpy.node import Node
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 
@@ -32,8 +32,6 @@ from latent_policy_common import contracts
 from latent_policy_common import conversions as cv
 from latent_policy_common.node_runtime import (
     OneGoalAtATime,
-    PeerUnavailableError,
-    ServiceCaller,
     check_writable_dir,
     confined_path,
     declare,
@@ -42,63 +40,34 @@ from latent_policy_common.node_runtime import (
     live_parameters,
     run_node,
 )
+from latent_policy_common.peers import (
+    GeneratorPeer,
+    PeerError,
+    PeerUnavailableError,
+    SimulatorPeer,
+)
 from latent_policy_msgs.action import TrainPolicy
 from latent_policy_msgs.msg import Episode
-from latent_policy_msgs.srv import (
-    ExecuteTrajectories,
-    GenerateTrajectories,
-    ResetScenes,
-    SelectModel,
-)
 
 EPISODE_QOS = QoSProfile(depth=5000, history=HistoryPolicy.KEEP_LAST,
                          reliability=ReliabilityPolicy.RELIABLE)
 
 
-class PeerError(RuntimeError):
-    """A peer answered with an error status."""
-
-
 class RosEnvironment:
-    """em_trainer.environment.Environment over the graph's services."""
+    """em_trainer.environment.Environment over the graph's services, one request per batch."""
 
-    def __init__(self, node: 'EMTrainerNode', model_id: str):
-        self.node, self.model_id = node, model_id
+    def __init__(self, generator: GeneratorPeer, simulator: SimulatorPeer, model_id: str):
+        self.generator, self.simulator, self.model_id = generator, simulator, model_id
 
     def reset(self, seeds, render):
-        req = ResetScenes.Request(seeds=[int(s) for s in np.asarray(seeds).reshape(-1)],
-                                  render=bool(render))
-        resp = self.node.reset_srv(req)
-        if resp.status != ResetScenes.Response.STATUS_OK:
-            raise PeerError(f'reset_scenes: {resp.message}')
-        n = len(req.seeds)
-        z = cv.from_float_field(resp.task_states, np.float64).reshape(n, 3)
-        images = (cv.images_from_flat(resp.images, n, resp.image_height, resp.image_width)
-                  if render else None)
-        return images, z
+        return self.simulator.reset_scenes(seeds, render)
 
     def generate(self, latents):
-        z = np.ascontiguousarray(latents, np.float32)
-        resp = self.node.generate_srv(GenerateTrajectories.Request(
-            model_id=self.model_id, num_latents=z.shape[0], latent_dim=z.shape[1],
-            latents=cv.to_float32_list(z)))
-        if resp.status != GenerateTrajectories.Response.STATUS_OK:
-            raise PeerError(f'generate_trajectories: {resp.message}')
-        return cv.trajectories_from_flat(resp.trajectories, resp.num_trajectories,
-                                         resp.num_joints, resp.num_steps)
+        return self.generator.generate(latents, model_id=self.model_id)
 
     def execute(self, trajectories, task_states):
-        t = np.ascontiguousarray(trajectories, np.float32)
-        n = t.shape[0]
-        resp = self.node.execute_srv(ExecuteTrajectories.Request(
-            num_trajectories=n, num_joints=contracts.NUM_JOINTS, num_steps=contracts.NUM_STEPS,
-            trajectories=cv.to_float32_list(t),
-            task_states=cv.to_float64_list(np.asarray(task_states, np.float64))))
-        if resp.status != ExecuteTrajectories.Response.STATUS_OK:
-            raise PeerError(f'execute_trajectories: {resp.message}')
-        return (cv.from_float_field(resp.end_states, np.float64).reshape(n, 6),
-                cv.from_float_field(resp.rewards, np.float64).copy(),
-                np.asarray(resp.success, dtype=bool))
+        out = self.simulator.execute(trajectories, task_states)
+        return out.end_states, out.rewards, out.success
 
 
 def episode_messages(batch, run_id: str, model_id: str, seed: int, stamp, with_images: bool):
@@ -147,12 +116,9 @@ class EMTrainerNode(Node):
                               'to every node)', read_only=True)
         import torch
         torch.set_num_threads(max(1, threads))
-        self.reset_srv = ServiceCaller(self, ResetScenes, 'reset_scenes', timeout)
-        self.execute_srv = ServiceCaller(self, ExecuteTrajectories, 'execute_trajectories',
-                                         timeout)
-        self.generate_srv = ServiceCaller(self, GenerateTrajectories, 'generate_trajectories',
-                                          timeout)
-        self.select_srv = ServiceCaller(self, SelectModel, 'select_model', timeout)
+        self.simulator = SimulatorPeer(self, timeout,
+                                       calls=('reset_scenes', 'execute_trajectories'))
+        self.generator = GeneratorPeer(self, timeout)
         self.episode_pub = self.create_publisher(Episode, 'episodes', EPISODE_QOS)
         self.server = OneGoalAtATime(self, TrainPolicy, 'train_policy', self.execute,
                                      'a training run')
@@ -163,8 +129,7 @@ class EMTrainerNode(Node):
         self.get_logger().info('em_trainer ready')
 
     def set_timeout(self, seconds: float) -> None:
-        for caller in (self.reset_srv, self.execute_srv, self.generate_srv, self.select_srv):
-            caller.timeout = float(seconds)
+        self.simulator.timeout = self.generator.timeout = float(seconds)
 
     def check_output_dir(self, output_dir: str):
         """The run folder, resolved and checked; ValueError with the reason."""
@@ -182,17 +147,8 @@ class EMTrainerNode(Node):
                                  'before, or use another output_dir') from None
         return folder
 
-    def execute(self, goal_handle):
-        from em_trainer.runs import run_training
-        goal = goal_handle.request
-        R = TrainPolicy.Result
-        result = R()
-
-        def finish(status, message):
-            return finish_goal(self, goal_handle, result, status, message,
-                               f'{goal.method or "latent"} {goal.model_id}/{goal.seed}')
-
-        method = goal.method or TrainPolicy.Goal.METHOD_LATENT
+    def goal_problems(self, goal, method: str) -> tuple[list[str], Path | None]:
+        """Everything wrong with a goal (checked before any work) and its run folder."""
         problems = []
         if method not in (TrainPolicy.Goal.METHOD_LATENT,
                           TrainPolicy.Goal.METHOD_TRAJECTORY_SPACE):
@@ -220,29 +176,29 @@ class EMTrainerNode(Node):
                 problems.append(str(e))
         if method == TrainPolicy.Goal.METHOD_LATENT and not goal.model_id:
             problems.append('model_id is required for the latent EM')
-        if problems:
-            return finish(R.STATUS_INVALID_GOAL, '; '.join(problems))
+        return problems, folder
+
+    def run_setup(self, goal, method: str):
+        """(EM config, served model id): the latent EM selects the goal's model on the
+        generator and takes its N_alpha and prior; the trajectory-space baseline needs no
+        model.  PeerError when the generator does not know the model."""
         latent_dim, prior, model_id = 3, contracts.PRIOR_NORMAL, ''
-        try:
-            if method == TrainPolicy.Goal.METHOD_LATENT:
-                sel = self.select_srv(SelectModel.Request(model_id=goal.model_id))
-                if sel.status != SelectModel.Response.STATUS_OK:
-                    return finish(R.STATUS_INVALID_GOAL, f'unknown model {goal.model_id!r}: '
-                                                         f'{sel.message}')
-                latent_dim, prior = int(sel.info.latent_dim), sel.info.prior
-                model_id = sel.info.model_id
-            config = make_config(method, int(goal.seed), int(goal.iterations),
-                                 int(goal.batch_size), float(goal.reward_target),
-                                 latent_dim, prior, em_config=goal.em_config)
-        except PeerUnavailableError as e:
-            return finish(R.STATUS_PEER_UNAVAILABLE, str(e))
-        except ValueError as e:
-            return finish(R.STATUS_INVALID_GOAL, str(e))
+        if method == TrainPolicy.Goal.METHOD_LATENT:
+            info = self.generator.select(goal.model_id)
+            latent_dim, prior, model_id = int(info.latent_dim), info.prior, info.model_id
+        config = make_config(method, int(goal.seed), int(goal.iterations),
+                             int(goal.batch_size), float(goal.reward_target),
+                             latent_dim, prior, em_config=goal.em_config)
+        return config, model_id
+
+    def train(self, goal_handle, config, folder: Path, model_id: str) -> dict:
+        """Algorithm 1's iterations over the graph: every episode published, feedback once per
+        iteration, stopping at the next iteration boundary once a cancel is requested."""
+        from em_trainer.runs import run_training
+        goal = goal_handle.request
         # A run with a non-default EM configuration gets its own id (and campaign folder).
         suffix = f'_{goal.em_config}_em' if goal.em_config not in ('', 'tuned') else ''
         run_id = f'{model_id or "baseline"}{suffix}/{goal.seed}'
-        env = RosEnvironment(self, model_id)
-        t0 = time.monotonic()
 
         def on_episodes(batch):
             stamp = self.get_clock().now().to_msg()
@@ -256,10 +212,34 @@ class EMTrainerNode(Node):
                 episodes=int(log.episodes), mean_reward=float(log.mean_reward),
                 max_reward=float(log.max_reward), success_rate=float(log.success_rate)))
 
+        return run_training(RosEnvironment(self.generator, self.simulator, model_id), config,
+                            folder, on_iteration=on_iteration, on_episodes=on_episodes,
+                            should_stop=lambda: goal_handle.is_cancel_requested)
+
+    def execute(self, goal_handle):
+        goal = goal_handle.request
+        R = TrainPolicy.Result
+        result = R()
+
+        def finish(status, message):
+            return finish_goal(self, goal_handle, result, status, message,
+                               f'{goal.method or "latent"} {goal.model_id}/{goal.seed}')
+
+        method = goal.method or TrainPolicy.Goal.METHOD_LATENT
+        problems, folder = self.goal_problems(goal, method)
+        if problems:
+            return finish(R.STATUS_INVALID_GOAL, '; '.join(problems))
         try:
-            res = run_training(env, config, folder, on_iteration=on_iteration,
-                               on_episodes=on_episodes,
-                               should_stop=lambda: goal_handle.is_cancel_requested)
+            config, model_id = self.run_setup(goal, method)
+        except PeerUnavailableError as e:
+            return finish(R.STATUS_PEER_UNAVAILABLE, str(e))
+        except PeerError as e:
+            return finish(R.STATUS_INVALID_GOAL, f'unknown model {goal.model_id!r}: {e.reason}')
+        except ValueError as e:
+            return finish(R.STATUS_INVALID_GOAL, str(e))
+        t0 = time.monotonic()
+        try:
+            res = self.train(goal_handle, config, folder, model_id)
         except PeerUnavailableError as e:
             return finish(R.STATUS_PEER_UNAVAILABLE, f'{e} (the run resumes from '
                                                      f'{goal.output_dir})')

@@ -39,13 +39,9 @@ from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from evaluator import metrics as M
 from evaluator.ros_conversions import metrics_msg, record_to_msg
-from latent_policy_common import contracts
-from latent_policy_common import conversions as cv
 from latent_policy_common.dataset import load_dataset
 from latent_policy_common.node_runtime import (
     OneGoalAtATime,
-    PeerUnavailableError,
-    ServiceCaller,
     check_writable_dir,
     confined_path,
     declare,
@@ -53,9 +49,14 @@ from latent_policy_common.node_runtime import (
     live_parameters,
     run_node,
 )
+from latent_policy_common.peers import (
+    GeneratorPeer,
+    PeerError,
+    PeerUnavailableError,
+    SimulatorPeer,
+)
 from latent_policy_msgs.action import EvaluateModel
 from latent_policy_msgs.msg import EvaluationSamples, ModelMetrics
-from latent_policy_msgs.srv import ExecuteTrajectories, GenerateTrajectories, SelectModel
 
 RELIABLE = QoSProfile(depth=1000, history=HistoryPolicy.KEEP_LAST,
                       reliability=ReliabilityPolicy.RELIABLE)
@@ -135,11 +136,8 @@ class EvaluatorNode(Node):
         self.max_trajectories = int(declare(self, 'max_trajectories', 200000,
                                             'Most trajectories sampled by one goal',
                                             read_only=True, integer_range=(1, 1 << 31)))
-        self.generate_srv = ServiceCaller(self, GenerateTrajectories, 'generate_trajectories',
-                                          timeout)
-        self.execute_srv = ServiceCaller(self, ExecuteTrajectories, 'execute_trajectories',
-                                         timeout)
-        self.select_srv = ServiceCaller(self, SelectModel, 'select_model', timeout)
+        self.generator = GeneratorPeer(self, timeout)
+        self.simulator = SimulatorPeer(self, timeout, calls=('execute_trajectories',))
         self.samples_pub = self.create_publisher(EvaluationSamples, 'evaluation_samples',
                                                  RELIABLE)
         self.metrics_pub = self.create_publisher(ModelMetrics, 'metrics', RELIABLE)
@@ -151,8 +149,7 @@ class EvaluatorNode(Node):
         self.get_logger().info('evaluator ready')
 
     def set_timeout(self, seconds: float) -> None:
-        for caller in (self.generate_srv, self.execute_srv, self.select_srv):
-            caller.timeout = float(seconds)
+        self.generator.timeout = self.simulator.timeout = float(seconds)
 
     def check_limits(self, settings: M.EvaluationSettings) -> None:
         """ValueError naming the limit when a goal asks for more than the node allows."""
@@ -182,34 +179,12 @@ class EvaluatorNode(Node):
                              'overwrite_results parameter is true (choose another output_dir)')
         return path
 
-    # --- peers ----------------------------------------------------------------------------
+    # --- peers (batch_size trajectories per request) --------------------------------------
     def _generate(self, model_id: str, latents: np.ndarray) -> np.ndarray:
-        out = []
-        for i in range(0, len(latents), self.batch_size):
-            chunk = np.ascontiguousarray(latents[i:i + self.batch_size], np.float32)
-            req = GenerateTrajectories.Request(model_id=model_id, num_latents=len(chunk),
-                                               latent_dim=chunk.shape[1],
-                                               latents=cv.to_float32_list(chunk))
-            resp = self.generate_srv(req)
-            if resp.status != GenerateTrajectories.Response.STATUS_OK:
-                raise RuntimeError(f'generator: {resp.message}')
-            out.append(cv.trajectories_from_flat(resp.trajectories, resp.num_trajectories,
-                                                 resp.num_joints, resp.num_steps))
-        return np.concatenate(out)
+        return self.generator.generate(latents, model_id=model_id, chunk=self.batch_size)
 
     def _execute(self, trajectories: np.ndarray) -> np.ndarray:
-        out = []
-        for i in range(0, len(trajectories), self.batch_size):
-            chunk = np.ascontiguousarray(trajectories[i:i + self.batch_size], np.float32)
-            req = ExecuteTrajectories.Request(
-                num_trajectories=len(chunk), num_joints=contracts.NUM_JOINTS,
-                num_steps=contracts.NUM_STEPS, trajectories=cv.to_float32_list(chunk))
-            resp = self.execute_srv(req)
-            if resp.status != ExecuteTrajectories.Response.STATUS_OK:
-                raise RuntimeError(f'simulator: {resp.message}')
-            out.append(cv.from_float_field(resp.end_states, np.float64).reshape(
-                len(chunk), contracts.END_STATE_DIM))
-        return np.concatenate(out)
+        return self.simulator.execute(trajectories, chunk=self.batch_size).end_states
 
     def _dataset(self, path: str):
         if path not in self._datasets:
@@ -239,13 +214,11 @@ class EvaluatorNode(Node):
         except (OSError, ValueError) as e:
             return finish(R.STATUS_INVALID_GOAL, f'cannot load data set: {e}')
         try:
-            sel = self.select_srv(SelectModel.Request(model_id=goal.model_id))
+            info = self.generator.select(goal.model_id)
         except PeerUnavailableError as e:
             return finish(R.STATUS_PEER_UNAVAILABLE, str(e))
-        if sel.status != SelectModel.Response.STATUS_OK:
-            return finish(R.STATUS_INVALID_GOAL, f'unknown model {goal.model_id!r}: '
-                                                 f'{sel.message}')
-        info = sel.info
+        except PeerError as e:
+            return finish(R.STATUS_INVALID_GOAL, f'unknown model {goal.model_id!r}: {e.reason}')
         try:
             settings.check_latent_dim(int(info.latent_dim))
             n_traj = sampled_trajectories(settings, int(info.latent_dim))
@@ -289,7 +262,7 @@ class EvaluatorNode(Node):
             return finish(R.STATUS_PEER_UNAVAILABLE, str(e))
         except ValueError as e:
             return finish(R.STATUS_INVALID_GOAL, str(e))
-        except RuntimeError as e:
+        except RuntimeError as e:  # PeerError: a peer refused a batch
             return finish(R.STATUS_INTERNAL_ERROR, str(e))
         result.metrics = metrics_msg(res, info.model_id, info.family, stamp())
         self.metrics_pub.publish(result.metrics)

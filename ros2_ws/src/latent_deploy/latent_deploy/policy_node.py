@@ -43,10 +43,15 @@ from trajectory_msgs.msg import JointTrajectory
 
 from latent_policy_common import conversions as cv
 from latent_policy_common.managed import ManagedNode, run_managed_node
-from latent_policy_common.node_runtime import PeerUnavailableError, ServiceCaller, declare
+from latent_policy_common.node_runtime import declare
+from latent_policy_common.peers import (
+    GeneratorPeer,
+    PeerError,
+    PeerUnavailableError,
+    SimulatorPeer,
+)
 from latent_policy_msgs.action import PickObject
 from latent_policy_msgs.msg import SceneOutcome
-from latent_policy_msgs.srv import GenerateTrajectories, ResetScene
 
 RELIABLE = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
 ENCODINGS = ('rgb8', 'bgr8')
@@ -120,9 +125,8 @@ class VisuomotorPolicyNode(ManagedNode):
                                  callback_group=sensors)
         self.create_subscription(SceneOutcome, 'scene_outcome', self.on_outcome, RELIABLE,
                                  callback_group=sensors)
-        self.reset_srv = ServiceCaller(self, ResetScene, 'reset_scene', timeout=peer_timeout)
-        self.generate_srv = ServiceCaller(self, GenerateTrajectories, 'generate_trajectories',
-                                          timeout=peer_timeout)
+        self.simulator = SimulatorPeer(self, peer_timeout, calls=('reset_scene',))
+        self.generator = GeneratorPeer(self, peer_timeout, calls=('generate_trajectories',))
         self.health.stale_reason = 'no camera image received yet'
         ActionServer(self, PickObject, 'pick', self.execute,
                      goal_callback=lambda _g: GoalResponse.ACCEPT,
@@ -260,11 +264,13 @@ class VisuomotorPolicyNode(ManagedNode):
         if goal.source == PickObject.Goal.SOURCE_RESET_SCENE:
             self.feedback(goal_handle, PickObject.Feedback.PHASE_RESETTING, start)
             t0 = time.monotonic()
-            resp = self.call(self.reset_srv, ResetScene.Request(seed=int(goal.seed),
-                                                                publish_image=True), deadline)
-            if resp.status != 0:
-                raise PickError(R.STATUS_INVALID_GOAL, f'reset_scene refused: {resp.message}')
-            after = stamp_key(resp.image.header.stamp)
+            try:
+                scene = self.call(self.simulator, 'reset_scene', deadline,
+                                  lambda t: self.simulator.reset_scene(
+                                      int(goal.seed), publish_image=True, timeout=t))
+            except PeerError as e:
+                raise PickError(R.STATUS_INVALID_GOAL, str(e)) from None
+            after = stamp_key(scene.stamp)
 
             def fresh():
                 if self.latest is not None and self.latest[1] >= after:
@@ -318,26 +324,27 @@ class VisuomotorPolicyNode(ManagedNode):
         result.message = (f'{bundle.model_id}: reward {result.reward:.4f}, success '
                           f'{result.success}')
 
-    def call(self, caller: ServiceCaller, request, deadline: float):
+    def call(self, peer, service: str, deadline: float, send):
+        """``send(timeout)``: one call to ``peer``, given what is left of the pick's time (at
+        most the peer's timeout); PickError when none is left or the peer is not there."""
         left = deadline - time.monotonic()
         if left <= 0:
-            raise PickError(R.STATUS_TIMEOUT, f'pick timeout before calling {caller.name}')
+            raise PickError(R.STATUS_TIMEOUT, f'pick timeout before calling {service}')
         try:
-            return caller(request, timeout=min(left, caller.timeout))
+            return send(min(left, peer.timeout))
         except PeerUnavailableError as e:
             raise PickError(R.STATUS_PEER_UNAVAILABLE, str(e)) from None
 
     def generate(self, bundle, alpha: np.ndarray, deadline: float) -> np.ndarray:
         if self.generator_mode == 'bundle':
             return bundle.generator().generate(alpha[None])[0]
-        resp = self.call(self.generate_srv, GenerateTrajectories.Request(
-            model_id=bundle.model_id, num_latents=1, latent_dim=bundle.latent_dim,
-            latents=cv.to_float32_list(alpha)), deadline)
-        if resp.status != 0:
-            raise PickError(R.STATUS_PEER_UNAVAILABLE, f'trajectory_generator refused: '
-                            f'{resp.message}')
-        return cv.trajectories_from_flat(resp.trajectories, 1, resp.num_joints,
-                                         resp.num_steps)[0]
+        try:
+            return self.call(self.generator, 'generate_trajectories', deadline,
+                             lambda t: self.generator.generate(
+                                 np.asarray(alpha)[None], model_id=bundle.model_id,
+                                 timeout=t))[0]
+        except PeerError as e:
+            raise PickError(R.STATUS_PEER_UNAVAILABLE, str(e)) from None
 
 
 def main(args=None) -> None:

@@ -22,8 +22,8 @@ from typing import Any, Callable, Iterable, Mapping
 
 import numpy as np
 
-from evaluator.disentanglement import disentanglement
-from evaluator.linearity import local_linearity, sample_ball
+from evaluator.disentanglement import DisentanglementResult, disentanglement
+from evaluator.linearity import LinearityResult, local_linearity, sample_ball
 from evaluator.precision_recall import precision_recall
 from evaluator.results import EvaluationResult
 from evaluator.samples import (
@@ -97,6 +97,47 @@ def evaluate_model(*, generate: GenerateFn | None, prior: str, latent_dim: int,
     settings = settings or EvaluationSettings()
     if seed is not None:
         settings = replace(settings, seed=int(seed))
+    latent_dim, train_es, training_trajectories = _check_inputs(
+        settings, prior, latent_dim, training_end_states, training_trajectories, generate,
+        execute, end_states_of)
+    sampler = _Sampler(settings, generate, execute, end_states_of, on_samples, progress,
+                       should_stop)
+    measures = settings.measures
+    if MEASURE_DIP_DIR in measures:
+        _sample_dip_dir(sampler, prior, latent_dim, train_es)
+    if MEASURE_L3 in measures:
+        _sample_l3(sampler, prior, latent_dim)
+    if MEASURE_PRECISION_RECALL in measures:
+        assert training_trajectories is not None  # _check_inputs requires it
+        _sample_precision_recall(sampler, prior, latent_dim, training_trajectories)
+
+    t_sampling = time.monotonic() - t0
+    result = recompute_from_samples(sampler.records, settings, progress=progress,
+                                    should_stop=should_stop)
+    if result.latent_dim != latent_dim:  # pragma: no cover - guarded by construction
+        raise RuntimeError('latent_dim of the records differs from the argument')
+    result.metadata.update(dict(metadata or {}))
+    result.metadata.update({
+        'prior': prior,
+        'intervention_range': (settings.resolved_intervention_range(prior)
+                               if MEASURE_DIP_DIR in measures else None),
+        'training_set_size': int(train_es.shape[0]),
+        'sampling_s': t_sampling,
+        'total_s': time.monotonic() - t0,
+    })
+    return result
+
+
+def _check_inputs(settings: EvaluationSettings, prior: str, latent_dim: int,
+                  training_end_states: np.ndarray, training_trajectories: np.ndarray | None,
+                  generate: GenerateFn | None, execute: ExecuteFn | None,
+                  end_states_of: Callable[[np.ndarray], np.ndarray] | None
+                  ) -> tuple[int, np.ndarray, np.ndarray | None]:
+    """Reject arguments that cannot give the selected measures, before any sample is drawn.
+
+    Returns (latent_dim as int, the training end states as an array, the checked training
+    trajectories or None when precision/recall is not selected).
+    """
     if prior not in contracts.PRIORS:
         raise ValueError(f'unknown prior {prior!r}; expected one of {contracts.PRIORS}')
     latent_dim = int(latent_dim)
@@ -124,32 +165,60 @@ def evaluate_model(*, generate: GenerateFn | None, prior: str, latent_dim: int,
         if training_trajectories.shape[0] <= settings.pr_k:
             raise ValueError(f'precision/recall needs more than k={settings.pr_k} training '
                              f'trajectories, got {training_trajectories.shape[0]}')
+    return latent_dim, train_es, training_trajectories
 
-    records: list[SampleRecord] = []
 
-    def emit(rec: SampleRecord) -> None:
-        if should_stop is not None and should_stop():
+class _Sampler:
+    """The online side of one evaluation: keeps every record it emits, reports progress, polls
+    ``should_stop`` and turns latents into end states through the model and the simulator."""
+
+    def __init__(self, settings: EvaluationSettings, generate: GenerateFn | None,
+                 execute: ExecuteFn | None,
+                 end_states_of: Callable[[np.ndarray], np.ndarray] | None,
+                 on_samples: Callable[[SampleRecord], None] | None,
+                 progress: ProgressFn | None, should_stop: Callable[[], bool] | None) -> None:
+        self.settings = settings
+        self.generate = generate
+        self.execute = execute
+        self.end_states_of = end_states_of
+        self.on_samples = on_samples
+        self.progress = progress
+        self.should_stop = should_stop
+        self.records: list[SampleRecord] = []
+
+    def check_stop(self) -> None:
+        if self.should_stop is not None and self.should_stop():
             raise EvaluationCancelled('evaluation cancelled')
-        if on_samples is not None:
-            on_samples(rec)
-        records.append(rec)
 
-    def report(stage: str, fraction: float) -> None:
-        if progress is not None:
-            progress(stage, float(min(1.0, max(0.0, fraction))))
+    def emit(self, rec: SampleRecord) -> None:
+        """Hand ``rec`` to ``on_samples`` and keep it (after a cancel check)."""
+        self.check_stop()
+        if self.on_samples is not None:
+            self.on_samples(rec)
+        self.records.append(rec)
 
-    def states(latents: np.ndarray) -> tuple[np.ndarray | None, np.ndarray]:
+    def report(self, stage: str, fraction: float) -> None:
+        if self.progress is not None:
+            self.progress(stage, float(min(1.0, max(0.0, fraction))))
+
+    def trajectories(self, latents: np.ndarray) -> np.ndarray:
+        """g(latents): checked trajectories (n, 7, 79)."""
+        assert self.generate is not None  # _check_inputs requires it
+        return contracts.check_trajectories(self.generate(latents))
+
+    def states(self, latents: np.ndarray) -> tuple[np.ndarray | None, np.ndarray]:
         """(trajectories or None, end states), float32, in generation_batch chunks."""
+        batch = self.settings.generation_batch
         trajs, ends = [], []
-        for s in range(0, latents.shape[0], settings.generation_batch):
-            lat = latents[s:s + settings.generation_batch]
-            if should_stop is not None and should_stop():
-                raise EvaluationCancelled('evaluation cancelled')
-            if end_states_of is not None:
-                es = np.asarray(end_states_of(lat))
+        for s in range(0, latents.shape[0], batch):
+            lat = latents[s:s + batch]
+            self.check_stop()
+            if self.end_states_of is not None:
+                es = np.asarray(self.end_states_of(lat))
             else:
-                tr = contracts.check_trajectories(generate(lat))
-                es = np.asarray(execute(tr))
+                assert self.execute is not None  # _check_inputs requires it
+                tr = self.trajectories(lat)
+                es = np.asarray(self.execute(tr))
                 trajs.append(tr)
             if es.shape != (lat.shape[0], contracts.END_STATE_DIM):
                 raise ValueError(f'end states must be ({lat.shape[0]}, '
@@ -157,90 +226,93 @@ def evaluate_model(*, generate: GenerateFn | None, prior: str, latent_dim: int,
             ends.append(es.astype(np.float32))
         return (np.concatenate(trajs) if trajs else None), np.concatenate(ends)
 
+
+def _sample_dip_dir(sampler: _Sampler, prior: str, latent_dim: int,
+                    train_es: np.ndarray) -> None:
+    """DiP/DiR phase 1 (Section 5.2.1, Appendix A): for every latent dim l and intervention
+    alpha_l = I_d, the end states S_g^{l-I_d} of n prior samples, then the p resampled training
+    sets S_r of n end states each (drawn without replacement)."""
+    settings = sampler.settings
     n = settings.samples_per_intervention
-    if MEASURE_DIP_DIR in measures:
-        # Phase 1 of Appendix A: D interventions per latent dim on n prior samples each, and
-        # p resampled training sets S_r per intervention.
-        values = intervention_values(settings.interventions,
-                                     settings.resolved_intervention_range(prior))
-        total = latent_dim * settings.interventions
-        for li in range(latent_dim):
-            for d in range(settings.interventions):
-                lat = contracts.sample_prior(prior, n, latent_dim,
-                                             rng_for(settings.seed, 'dip_latents', li, d))
-                lat[:, li] = np.float32(values[d])
-                traj, es = states(lat)
-                emit(SampleRecord(KIND_INTERVENTION, latent_index=li, intervention_index=d,
-                                  intervention_value=float(values[d]), latents=lat,
-                                  end_states=es, trajectories=traj))
-                for r in range(settings.resamples):
-                    idx = rng_for(settings.seed, 'dip_training', li, d, r).choice(
-                        train_es.shape[0], n, replace=False)
-                    emit(SampleRecord(KIND_TRAINING_RESAMPLE, latent_index=li,
-                                      intervention_index=d, resample_index=r,
-                                      end_states=train_es[idx].astype(np.float32),
-                                      training_indices=idx))
-                report(STAGE_DIP_SAMPLING, (li * settings.interventions + d + 1) / total)
+    values = intervention_values(settings.interventions,
+                                 settings.resolved_intervention_range(prior))
+    total = latent_dim * settings.interventions
+    for li in range(latent_dim):
+        for d in range(settings.interventions):
+            lat = contracts.sample_prior(prior, n, latent_dim,
+                                         rng_for(settings.seed, 'dip_latents', li, d))
+            lat[:, li] = np.float32(values[d])
+            traj, es = sampler.states(lat)
+            sampler.emit(SampleRecord(KIND_INTERVENTION, latent_index=li, intervention_index=d,
+                                      intervention_value=float(values[d]), latents=lat,
+                                      end_states=es, trajectories=traj))
+            for r in range(settings.resamples):
+                idx = rng_for(settings.seed, 'dip_training', li, d, r).choice(
+                    train_es.shape[0], n, replace=False)
+                sampler.emit(SampleRecord(KIND_TRAINING_RESAMPLE, latent_index=li,
+                                          intervention_index=d, resample_index=r,
+                                          end_states=train_es[idx].astype(np.float32),
+                                          training_indices=idx))
+            sampler.report(STAGE_DIP_SAMPLING, (li * settings.interventions + d + 1) / total)
 
-    if MEASURE_L3 in measures:
-        anchors = contracts.sample_prior(prior, settings.l3_anchors, latent_dim,
-                                         rng_for(settings.seed, 'l3_anchors'))
-        for i in range(settings.l3_anchors):
-            pts = sample_ball(anchors[i], settings.l3_epsilon, settings.l3_points,
-                              rng_for(settings.seed, 'l3_ball', i)).astype(np.float32)
-            traj, es = states(pts)
-            emit(SampleRecord(KIND_L3, latent_index=i, latents=pts, end_states=es,
-                              trajectories=traj))
-            report(STAGE_L3_SAMPLING, (i + 1) / settings.l3_anchors)
 
-    if MEASURE_PRECISION_RECALL in measures:
-        n_train = training_trajectories.shape[0]
-        n_ref = min(settings.pr_samples, n_train)
-        if n_ref < settings.pr_samples:
-            logger.warning('precision/recall: only %d training trajectories; using all of them '
-                           'as the reference (pr_samples=%d)', n_train, settings.pr_samples)
-        ref_idx = np.sort(rng_for(settings.pr_reference_seed, 'pr_reference').choice(
-            n_train, n_ref, replace=False))
-        batch = settings.generation_batch
-        n_batches_ref = -(-n_ref // batch)
-        n_batches_gen = -(-settings.pr_samples // batch)
-        done, total = 0, n_batches_ref + n_batches_gen
-        for b in range(n_batches_ref):
-            idx = ref_idx[b * batch:(b + 1) * batch]
-            emit(SampleRecord(KIND_PR_REFERENCE, batch_index=b,
-                              trajectories=training_trajectories[idx], training_indices=idx))
-            done += 1
-            report(STAGE_PR_SAMPLING, done / total)
-        for b in range(n_batches_gen):
-            size = min(batch, settings.pr_samples - b * batch)
-            lat = contracts.sample_prior(prior, size, latent_dim,
-                                         rng_for(settings.seed, 'pr_latents', b))
-            if should_stop is not None and should_stop():
-                raise EvaluationCancelled('evaluation cancelled')
-            traj = contracts.check_trajectories(generate(lat))
-            if traj.shape[0] != size:
-                raise ValueError(f'generate returned {traj.shape[0]} trajectories for '
-                                 f'{size} latents')
-            emit(SampleRecord(KIND_PR_GENERATED, batch_index=b, latents=lat,
-                              trajectories=traj))
-            done += 1
-            report(STAGE_PR_SAMPLING, done / total)
+def _sample_l3(sampler: _Sampler, prior: str, latent_dim: int) -> None:
+    """L3 neighbourhoods (Section 5.2.2): anchors from the prior, and for each one
+    ``l3_points`` latents in its epsilon-ball N_epsilon(alpha) with their end states."""
+    settings = sampler.settings
+    anchors = contracts.sample_prior(prior, settings.l3_anchors, latent_dim,
+                                     rng_for(settings.seed, 'l3_anchors'))
+    for i in range(settings.l3_anchors):
+        pts = sample_ball(anchors[i], settings.l3_epsilon, settings.l3_points,
+                          rng_for(settings.seed, 'l3_ball', i)).astype(np.float32)
+        traj, es = sampler.states(pts)
+        sampler.emit(SampleRecord(KIND_L3, latent_index=i, latents=pts, end_states=es,
+                                  trajectories=traj))
+        sampler.report(STAGE_L3_SAMPLING, (i + 1) / settings.l3_anchors)
 
-    t_sampling = time.monotonic() - t0
-    result = recompute_from_samples(records, settings, progress=progress,
-                                    should_stop=should_stop)
-    if result.latent_dim != latent_dim:  # pragma: no cover - guarded by construction
-        raise RuntimeError('latent_dim of the records differs from the argument')
-    result.metadata.update(dict(metadata or {}))
-    result.metadata.update({
-        'prior': prior,
-        'intervention_range': (settings.resolved_intervention_range(prior)
-                               if MEASURE_DIP_DIR in measures else None),
-        'training_set_size': int(train_es.shape[0]),
-        'sampling_s': t_sampling,
-        'total_s': time.monotonic() - t0,
-    })
-    return result
+
+def _sample_precision_recall(sampler: _Sampler, prior: str, latent_dim: int,
+                             training_trajectories: np.ndarray) -> None:
+    """Precision/recall sets (Section 5.2.3): the reference (a subset of the training
+    trajectories, fixed across models by ``pr_reference_seed``), then ``pr_samples`` generated
+    trajectories, both in generation_batch batches."""
+    settings = sampler.settings
+    n_train = training_trajectories.shape[0]
+    n_ref = min(settings.pr_samples, n_train)
+    if n_ref < settings.pr_samples:
+        logger.warning('precision/recall: only %d training trajectories; using all of them '
+                       'as the reference (pr_samples=%d)', n_train, settings.pr_samples)
+    ref_idx = np.sort(rng_for(settings.pr_reference_seed, 'pr_reference').choice(
+        n_train, n_ref, replace=False))
+    batch = settings.generation_batch
+    n_batches_ref = -(-n_ref // batch)
+    n_batches_gen = -(-settings.pr_samples // batch)
+    done, total = 0, n_batches_ref + n_batches_gen
+    for b in range(n_batches_ref):
+        idx = ref_idx[b * batch:(b + 1) * batch]
+        sampler.emit(SampleRecord(KIND_PR_REFERENCE, batch_index=b,
+                                  trajectories=training_trajectories[idx], training_indices=idx))
+        done += 1
+        sampler.report(STAGE_PR_SAMPLING, done / total)
+    for b in range(n_batches_gen):
+        size = min(batch, settings.pr_samples - b * batch)
+        lat = contracts.sample_prior(prior, size, latent_dim,
+                                     rng_for(settings.seed, 'pr_latents', b))
+        sampler.check_stop()
+        traj = sampler.trajectories(lat)
+        if traj.shape[0] != size:
+            raise ValueError(f'generate returned {traj.shape[0]} trajectories for '
+                             f'{size} latents')
+        sampler.emit(SampleRecord(KIND_PR_GENERATED, batch_index=b, latents=lat,
+                                  trajectories=traj))
+        done += 1
+        sampler.report(STAGE_PR_SAMPLING, done / total)
+
+
+# Records by kind, then by key (_key).  recompute_from_samples builds it as a defaultdict and
+# the measures index it by kind, so a selected measure's kinds appear in ``record_counts`` (as
+# 0) even when no record of them arrived.
+_ByKind = dict[str, dict[tuple[int, ...], SampleRecord]]
 
 
 def recompute_from_samples(records: Iterable[SampleRecord | Mapping[str, Any]],
@@ -256,7 +328,7 @@ def recompute_from_samples(records: Iterable[SampleRecord | Mapping[str, Any]],
     from latent_policy_common.files import package_versions
 
     t0 = time.monotonic()
-    by_kind: dict[str, dict[tuple[int, ...], SampleRecord]] = defaultdict(dict)
+    by_kind: _ByKind = defaultdict(dict)
     for raw in records:
         rec = as_record(raw)
         key = _key(rec)
@@ -269,52 +341,21 @@ def recompute_from_samples(records: Iterable[SampleRecord | Mapping[str, Any]],
         if should_stop is not None and should_stop():
             raise EvaluationCancelled('evaluation cancelled')
 
-    def stage(name: str) -> Callable[[float], None] | None:
-        return None if progress is None else (lambda f: progress(name, f))
-
     result = EvaluationResult(settings=settings, latent_dim=latent_dim)
-    n = settings.samples_per_intervention
     if MEASURE_DIP_DIR in settings.measures:
         check_stop()
-        gen = by_kind[KIND_INTERVENTION]
-        res = by_kind[KIND_TRAINING_RESAMPLE]
-        for key, rec in gen.items():
-            if rec.end_states is None or rec.end_states.shape[0] != n:
-                raise ValueError(f'intervention record {key}: expected {n} end states')
-            if rec.latents is not None and not np.all(
-                    rec.latents[:, rec.latent_index] == np.float32(rec.intervention_value)):
-                raise ValueError(f'intervention record {key}: latents do not hold the '
-                                 f'intervention value {rec.intervention_value}')
-        for key, rec in res.items():
-            if rec.end_states is None or rec.end_states.shape[0] != n:
-                raise ValueError(f'training_resample record {key}: expected {n} end states')
-        values = [gen[(0, d)].intervention_value if (0, d) in gen else float('nan')
-                  for d in range(settings.interventions)]
-        result.disentanglement = disentanglement(
-            {k: r.end_states for k, r in gen.items()},
-            {k: r.end_states for k, r in res.items()}, values, settings,
-            progress=stage(STAGE_DIP), check_cancel=check_stop)
+        result.disentanglement = _compute_dip_dir(
+            by_kind, settings, None if progress is None else (lambda f: progress(STAGE_DIP, f)),
+            check_stop)
     if MEASURE_L3 in settings.measures:
         check_stop()
-        hood = {}
-        for (i,), rec in by_kind[KIND_L3].items():
-            if rec.latents is None or rec.end_states is None:
-                raise ValueError(f'l3_neighbourhood record {i} lacks latents or end states')
-            hood[i] = (rec.latents, rec.end_states)
-        result.linearity = local_linearity(hood, settings)
+        result.linearity = _compute_l3(by_kind, settings)
         if progress is not None:
             progress(STAGE_L3, 1.0)
     if MEASURE_PRECISION_RECALL in settings.measures:
         check_stop()
-        ref = _concat_batches(by_kind[KIND_PR_REFERENCE], 'pr_reference')
-        gen_t = _concat_batches(by_kind[KIND_PR_GENERATED], 'pr_generated')
-        if gen_t.shape[0] != settings.pr_samples:
-            raise ValueError(f'pr_generated records hold {gen_t.shape[0]} trajectories, '
-                             f'settings.pr_samples={settings.pr_samples}')
-        result.precision, result.recall = precision_recall(
-            ref, gen_t, k=settings.pr_k, row_batch=settings.pr_row_batch,
-            col_batch=settings.pr_col_batch, check_cancel=check_stop)
-        result.pr_counts = {'generated': int(gen_t.shape[0]), 'reference': int(ref.shape[0])}
+        result.precision, result.recall, result.pr_counts = _compute_precision_recall(
+            by_kind, settings, check_stop)
         if progress is not None:
             progress(STAGE_PR, 1.0)
     result.metadata.update({
@@ -323,6 +364,58 @@ def recompute_from_samples(records: Iterable[SampleRecord | Mapping[str, Any]],
         'versions': package_versions('numpy', 'scipy', 'scikit-learn'),
     })
     return result
+
+
+def _compute_dip_dir(by_kind: _ByKind, settings: EvaluationSettings,
+                     progress: Callable[[float], None] | None,
+                     check_stop: Callable[[], None]) -> DisentanglementResult:
+    """DiP/DiR (Section 5.2.1, Appendix A phases 2-3) from the intervention and training
+    resample records, after checking their sizes and intervention values."""
+    n = settings.samples_per_intervention
+    gen = by_kind[KIND_INTERVENTION]
+    res = by_kind[KIND_TRAINING_RESAMPLE]
+    for key, rec in gen.items():
+        if rec.end_states is None or rec.end_states.shape[0] != n:
+            raise ValueError(f'intervention record {key}: expected {n} end states')
+        if rec.latents is not None and not np.all(
+                rec.latents[:, rec.latent_index] == np.float32(rec.intervention_value)):
+            raise ValueError(f'intervention record {key}: latents do not hold the '
+                             f'intervention value {rec.intervention_value}')
+    for key, rec in res.items():
+        if rec.end_states is None or rec.end_states.shape[0] != n:
+            raise ValueError(f'training_resample record {key}: expected {n} end states')
+    values = [gen[(0, d)].intervention_value if (0, d) in gen else float('nan')
+              for d in range(settings.interventions)]
+    return disentanglement(
+        {k: r.end_states for k, r in gen.items()},
+        {k: r.end_states for k, r in res.items()}, values, settings,
+        progress=progress, check_cancel=check_stop)
+
+
+def _compute_l3(by_kind: _ByKind, settings: EvaluationSettings) -> LinearityResult:
+    """Latent local linearity L3 (Section 5.2.2) from the neighbourhood records."""
+    hood = {}
+    for (i,), rec in by_kind[KIND_L3].items():
+        if rec.latents is None or rec.end_states is None:
+            raise ValueError(f'l3_neighbourhood record {i} lacks latents or end states')
+        hood[i] = (rec.latents, rec.end_states)
+    return local_linearity(hood, settings)
+
+
+def _compute_precision_recall(by_kind: _ByKind, settings: EvaluationSettings,
+                              check_stop: Callable[[], None]
+                              ) -> tuple[float, float, dict[str, int]]:
+    """Precision and recall (Section 5.2.3) of the generated against the reference
+    trajectories, and the two set sizes."""
+    ref = _concat_batches(by_kind[KIND_PR_REFERENCE], 'pr_reference')
+    gen_t = _concat_batches(by_kind[KIND_PR_GENERATED], 'pr_generated')
+    if gen_t.shape[0] != settings.pr_samples:
+        raise ValueError(f'pr_generated records hold {gen_t.shape[0]} trajectories, '
+                         f'settings.pr_samples={settings.pr_samples}')
+    precision, recall = precision_recall(
+        ref, gen_t, k=settings.pr_k, row_batch=settings.pr_row_batch,
+        col_batch=settings.pr_col_batch, check_cancel=check_stop)
+    return precision, recall, {'generated': int(gen_t.shape[0]), 'reference': int(ref.shape[0])}
 
 
 def _key(rec: SampleRecord) -> tuple[int, ...]:

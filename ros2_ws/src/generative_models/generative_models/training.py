@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+from dataclasses import dataclass, field
 import json
 import logging
 import os
@@ -239,12 +240,67 @@ def train(spec: ModelSpec, dataset: str | os.PathLike | Dataset, out_dir: str | 
     if not isinstance(spec, ModelSpec):
         raise ValueError(f'spec must be a ModelSpec, got {type(spec).__name__}')
     config = config or grid_mod.profile_config(profile, spec.family)
-    out_dir = Path(out_dir)
     if threads is not None:
         if int(threads) != threads or threads < 1:
             raise ValueError(f'threads must be a positive integer, got {threads!r}')
         torch.set_num_threads(int(threads))
-    dev = resolve_device(device)
+    run = _set_up(spec, dataset, Path(out_dir), config, seed, resolve_device(device))
+    if overwrite:
+        for name in (SPEC_FILE, WEIGHTS_FILE, LOG_FILE, CHECKPOINT_FILE):
+            if (run.out_dir / name).exists():
+                (run.out_dir / name).unlink()
+    if _resume(run):
+        logger.info('%s: already trained for %d epochs in %s', spec.model_id, run.start,
+                    run.out_dir)
+        return json.loads((run.out_dir / SPEC_FILE).read_text())
+    run.out_dir.mkdir(parents=True, exist_ok=True)
+    _write_log(run.log_path, run.columns, run.history)
+    _train_epochs(run, progress, callback)
+    if not run.history:
+        raise ValueError('no epochs were trained')
+    return _save_final(run)
+
+
+@dataclass
+class _Run:
+    """One training's state between its set-up, its epochs and its final save."""
+
+    spec: ModelSpec
+    config: TrainConfig
+    seed: int
+    device: torch.device
+    out_dir: Path
+    dataset_path: str | None
+    dataset_sha: str
+    trajectories: np.ndarray  # the data set's (N, 7, 79), before scaling
+    scaler: MinMaxScaler | None  # InfoGAN: data scaled to [-1, 1]
+    data: torch.Tensor  # what the model trains on, on ``device``
+    module: torch.nn.Module
+    trainer: _VAETrainer | _InfoGANTrainer
+    order: torch.Generator  # mini-batch order (CPU)
+    noise: torch.Generator  # training noise (on ``device``)
+    identity: dict[str, Any]  # what a checkpoint must match to be resumed
+    start: int = 0  # epochs done
+    history: list[dict] = field(default_factory=list)  # one log row per epoch done
+    elapsed: float = 0.0  # training seconds of the epochs done
+
+    @property
+    def ckpt_path(self) -> Path:
+        return self.out_dir / CHECKPOINT_FILE
+
+    @property
+    def log_path(self) -> Path:
+        return self.out_dir / LOG_FILE
+
+    @property
+    def columns(self) -> tuple[str, ...]:
+        return LOG_COLUMNS[self.spec.family]
+
+
+def _set_up(spec: ModelSpec, dataset: str | os.PathLike | Dataset, out_dir: Path,
+            config: TrainConfig, seed: int, dev: torch.device) -> _Run:
+    """The data (InfoGAN: min-max scaled), the module from the seed's initialisation stream,
+    its optimisers (the family's trainer) and the batch-order and noise generators."""
     ds, ds_path = _as_dataset(dataset)
     traj = contracts.check_trajectories(ds.trajectories)
     if traj.shape[0] < 2:
@@ -264,89 +320,108 @@ def train(spec: ModelSpec, dataset: str | os.PathLike | Dataset, out_dir: str | 
 
     identity = {'spec': spec.to_dict(), 'seed': int(seed), 'dataset_sha256': ds_sha,
                 'config': config.to_dict()}
-    ckpt_path = out_dir / CHECKPOINT_FILE
-    log_path = out_dir / LOG_FILE
-    if overwrite:
-        for name in (SPEC_FILE, WEIGHTS_FILE, LOG_FILE, CHECKPOINT_FILE):
-            if (out_dir / name).exists():
-                (out_dir / name).unlink()
-    start, history, elapsed = 0, [], 0.0
+    return _Run(spec, config, seed, dev, out_dir, ds_path, ds_sha, traj, scaler, data, module,
+                trainer, order, noise, identity)
+
+
+def _resume(run: _Run) -> bool:
+    """Load the checkpoint in ``run.out_dir`` if there is one (module, optimisers, RNG states,
+    trainer state, log history); True when it already holds every epoch and the finished
+    model.  A folder with a model but no checkpoint raises FileExistsError."""
+    ckpt_path, config, out_dir = run.ckpt_path, run.config, run.out_dir
     if ckpt_path.exists():
         ckpt = load_checkpoint(ckpt_path)
-        _check_resume(ckpt, identity, ckpt_path)
+        _check_resume(ckpt, run.identity, ckpt_path)
         if ckpt['epoch'] > config.epochs:
             raise CheckpointError(f'{ckpt_path} has {ckpt["epoch"]} epochs, more than the '
                                   f'{config.epochs} asked for; use --overwrite to restart')
-        module.load_state_dict(ckpt['module'])
-        for name, opt in trainer.optimizers().items():
+        run.module.load_state_dict(ckpt['module'])
+        for name, opt in run.trainer.optimizers().items():
             opt.load_state_dict(ckpt['optimizers'][name])
-        order.set_state(ckpt['rng']['order'])
-        noise.set_state(ckpt['rng']['noise'].to('cpu'))
-        trainer.load_state(ckpt['trainer'])
-        start, history, elapsed = int(ckpt['epoch']), list(ckpt['history']), ckpt['elapsed_s']
-        if start == config.epochs and (out_dir / SPEC_FILE).exists():
-            logger.info('%s: already trained for %d epochs in %s', spec.model_id, start, out_dir)
-            return json.loads((out_dir / SPEC_FILE).read_text())
-        logger.info('%s: resuming at epoch %d of %d from %s', spec.model_id, start,
+        run.order.set_state(ckpt['rng']['order'])
+        run.noise.set_state(ckpt['rng']['noise'].to('cpu'))
+        run.trainer.load_state(ckpt['trainer'])
+        run.start, run.history = int(ckpt['epoch']), list(ckpt['history'])
+        run.elapsed = ckpt['elapsed_s']
+        if run.start == config.epochs and (out_dir / SPEC_FILE).exists():
+            return True
+        logger.info('%s: resuming at epoch %d of %d from %s', run.spec.model_id, run.start,
                     config.epochs, ckpt_path)
     elif out_dir.exists() and any((out_dir / n).exists() for n in (SPEC_FILE, WEIGHTS_FILE)):
         raise FileExistsError(f'{out_dir} already holds a model without a checkpoint to resume; '
                               'use another folder or overwrite=True (--overwrite)')
-    out_dir.mkdir(parents=True, exist_ok=True)
-    columns = LOG_COLUMNS[spec.family]
-    _write_log(log_path, columns, history)
+    return False
 
-    def save_checkpoint(epoch: int) -> None:
-        torch_save_atomic(ckpt_path, {
-            'format': CHECKPOINT_FORMAT, 'epoch': epoch, **identity,
-            'module': module.state_dict(),
-            'optimizers': {k: o.state_dict() for k, o in trainer.optimizers().items()},
-            'rng': {'order': order.get_state(), 'noise': noise.get_state().cpu()},
-            'trainer': trainer.state(), 'history': history, 'elapsed_s': elapsed})
 
+def _save_checkpoint(run: _Run, epoch: int) -> None:
+    """A resumable checkpoint after ``epoch`` epochs (written atomically)."""
+    torch_save_atomic(run.ckpt_path, {
+        'format': CHECKPOINT_FORMAT, 'epoch': epoch, **run.identity,
+        'module': run.module.state_dict(),
+        'optimizers': {k: o.state_dict() for k, o in run.trainer.optimizers().items()},
+        'rng': {'order': run.order.get_state(), 'noise': run.noise.get_state().cpu()},
+        'trainer': run.trainer.state(), 'history': run.history, 'elapsed_s': run.elapsed})
+
+
+def _run_epoch(run: _Run, epoch: int) -> dict:
+    """Epoch ``epoch`` (0-based) of the family's step: the beta-VAE loss of eq. (10) with the
+    beta schedule of Section 6.2, or the InfoGAN game of eq. (12); its row is logged."""
+    t0 = time.perf_counter()
+    row = run.trainer.run_epoch(run.data, _batches(run.data.shape[0], run.config.batch_size,
+                                                   run.order), run.noise)
+    run.trainer.after_epoch(row, epoch)
+    dt = time.perf_counter() - t0
+    run.elapsed += dt
+    row = {'epoch': epoch + 1, **row, 'seconds': dt}
+    run.history.append(row)
+    _append_log(run.log_path, run.columns, row)
+    return row
+
+
+def _train_epochs(run: _Run, progress: bool,
+                  callback: Callable[[int, dict], None] | None) -> None:
+    """The epochs from ``run.start`` to ``config.epochs``, a checkpoint every
+    ``checkpoint_every`` epochs and after the last one."""
+    config, columns = run.config, run.columns
     bar = None
     if progress:
         from tqdm import tqdm
-        bar = tqdm(total=config.epochs, initial=start, desc=spec.model_id, unit='epoch',
+        bar = tqdm(total=config.epochs, initial=run.start, desc=run.spec.model_id, unit='epoch',
                    dynamic_ncols=True, file=sys.stderr)
     try:
-        for epoch in range(start, config.epochs):
-            t0 = time.perf_counter()
-            row = trainer.run_epoch(data, _batches(data.shape[0], config.batch_size, order),
-                                    noise)
-            trainer.after_epoch(row, epoch)
-            dt = time.perf_counter() - t0
-            elapsed += dt
-            row = {'epoch': epoch + 1, **row, 'seconds': dt}
-            history.append(row)
-            _append_log(log_path, columns, row)
+        for epoch in range(run.start, config.epochs):
+            row = _run_epoch(run, epoch)
             if bar is not None:
                 bar.set_postfix({k: f'{row[k]:.4g}' for k in columns[1:-1]}, refresh=False)
                 bar.update(1)
             if (epoch + 1) % config.checkpoint_every == 0 or epoch + 1 == config.epochs:
-                save_checkpoint(epoch + 1)
+                _save_checkpoint(run, epoch + 1)
             if callback is not None:
                 callback(epoch + 1, row)
     finally:
         if bar is not None:
             bar.close()
-    if not history:
-        raise ValueError('no epochs were trained')
 
+
+def _save_final(run: _Run) -> dict[str, Any]:
+    """The finished model (registry.save_model: weights and spec with Table 1 / 2's columns);
+    returns the spec dict as written."""
+    spec, config, scaler = run.spec, run.config, run.scaler
     record = {
         'model_id': spec.model_id, 'family': spec.family, 'latent_dim': spec.latent_dim,
         'prior': spec.prior, 'kl_threshold': spec.kl_threshold, 'info_lambda': spec.info_lambda,
         'trajectory_shape': list(contracts.TRAJECTORY_SHAPE),
         'scaler': scaler.to_dict() if scaler is not None else None,
-        'epochs': config.epochs, 'train_config': config.to_dict(), 'seed': int(seed),
-        'device': str(dev), 'train_seconds': elapsed,
-        'dataset': {'path': ds_path, 'sha256': ds_sha, 'size': int(traj.shape[0])},
+        'epochs': config.epochs, 'train_config': config.to_dict(), 'seed': int(run.seed),
+        'device': str(run.device), 'train_seconds': run.elapsed,
+        'dataset': {'path': run.dataset_path, 'sha256': run.dataset_sha,
+                    'size': int(run.trajectories.shape[0])},
         'versions': {**package_versions('torch', 'numpy'), 'python': platform.python_version()},
-        **trainer.final(history, data),
+        **run.trainer.final(run.history, run.data),
     }
-    save_model(out_dir, module, record)
-    logger.info('%s: trained %d epochs -> %s', spec.model_id, config.epochs, out_dir)
-    return json.loads((out_dir / SPEC_FILE).read_text())
+    save_model(run.out_dir, run.module, record)
+    logger.info('%s: trained %d epochs -> %s', spec.model_id, config.epochs, run.out_dir)
+    return json.loads((run.out_dir / SPEC_FILE).read_text())
 
 
 # --- CLI -----------------------------------------------------------------------------------

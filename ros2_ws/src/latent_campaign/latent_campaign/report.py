@@ -229,15 +229,30 @@ def _save(fig, out: Path, name: str, dpi: int = 110) -> str:
 
 
 def _figures(folder: Path, out: Path, a: dict) -> dict[str, str]:
+    """Every figure of the report, drawn in this order; returns {key: file name}."""
     import matplotlib
     matplotlib.use('Agg')
-    import matplotlib.pyplot as plt
-    figs = {}
     rows = a['models']
+    base = a.get('baseline', [])
+    figs = {'figure3': _figure3_learning_curves(folder, out, a, rows, base),
+            'figure4': _figure4_dip_dir(out, rows),
+            'figure5': _figure5_precision_recall(out, rows)}
+    if base:
+        figs['baseline'] = _figure_baseline(folder, out, a, rows, base)
+    training = _figure_training_curves(folder, out, rows)
+    if training is not None:
+        figs['training'] = training
+    return figs
+
+
+def _figure3_learning_curves(folder: Path, out: Path, a: dict, rows: list[dict],
+                             base: list[dict]) -> str:
+    """Figure 3: mean reward vs episodes per family (mean and std over seeds), with the
+    trajectory-space baseline over the latent runs' budget."""
+    import matplotlib.pyplot as plt
     fams = [f for f in ('vae', 'infogan') if any(r['family'] == f for r in rows)]
     fig, axes = plt.subplots(1, max(1, len(fams)), figsize=(6 * max(1, len(fams)), 4),
                              squeeze=False)
-    base = a.get('baseline', [])
     for ax, fam in zip(axes[0], fams):
         for r in (r for r in rows if r['family'] == fam):
             runs = load_runs(folder, r['model_id'])
@@ -254,8 +269,12 @@ def _figures(folder: Path, out: Path, a: dict) -> dict[str, str]:
         ax.set_xlabel('episodes')
         ax.set_ylabel('mean reward')
         ax.legend(fontsize=7, ncol=2)
-    figs['figure3'] = _save(fig, out, 'figure3_learning_curves.png', dpi=110)
+    return _save(fig, out, 'figure3_learning_curves.png', dpi=110)
 
+
+def _figure4_dip_dir(out: Path, rows: list[dict]) -> str:
+    """DiP and DiR (Section 5.2.1) per model."""
+    import matplotlib.pyplot as plt
     fig, ax = plt.subplots(1, 2, figsize=(10, 3.5))
     ids = [r['model_id'] for r in rows]
     ax[0].bar(ids, [r['dip'] for r in rows])
@@ -264,8 +283,12 @@ def _figures(folder: Path, out: Path, a: dict) -> dict[str, str]:
     ax[1].set_title('DiR per model')
     for x in ax:
         x.tick_params(axis='x', rotation=45)
-    figs['figure4'] = _save(fig, out, 'figure4_dip_dir.png', dpi=110)
+    return _save(fig, out, 'figure4_dip_dir.png', dpi=110)
 
+
+def _figure5_precision_recall(out: Path, rows: list[dict]) -> str:
+    """Precision vs recall (Section 5.2.3) per model, one marker per family."""
+    import matplotlib.pyplot as plt
     fig, ax = plt.subplots(figsize=(5, 4))
     for fam, marker in (('vae', 'o'), ('infogan', 's')):
         sel = [r for r in rows if r['family'] == fam]
@@ -277,51 +300,60 @@ def _figures(folder: Path, out: Path, a: dict) -> dict[str, str]:
     ax.set_ylabel('precision')
     ax.set_title('precision vs recall per model')
     ax.legend()
-    figs['figure5'] = _save(fig, out, 'figure5_precision_recall.png', dpi=110)
+    return _save(fig, out, 'figure5_precision_recall.png', dpi=110)
 
-    if base:
-        fig, ax = plt.subplots(figsize=(6, 4))
-        eps, m, sd = seed_averaged(base)
-        ax.plot(eps, m, 'k', label=f'trajectory-space baseline ({len(base)} seeds)')
-        ax.fill_between(eps, m - sd, m + sd, color='k', alpha=0.15)
-        best = max((r for r in rows if math.isfinite(r[LABEL])), key=lambda r: r[LABEL],
-                   default=None)
-        if best:
-            be, bm, _ = seed_averaged(load_runs(folder, best['model_id']))
-            ax.plot(be, bm, label=f"best latent model {best['model_id']}")
-        ax.axhline(a['data_efficiency']['reward_target'], color='grey', ls=':',
-                   label='reward target')
-        ax.set_xscale('log')
-        ax.set_xlabel('episodes (log)')
-        ax.set_ylabel('mean reward')
-        ax.set_title('data efficiency: latent EM vs direct trajectory search')
-        ax.legend(fontsize=7)
-        figs['baseline'] = _save(fig, out, 'figure_baseline.png', dpi=110)
 
+def _figure_baseline(folder: Path, out: Path, a: dict, rows: list[dict],
+                     base: list[dict]) -> str:
+    """Data efficiency: the baseline's whole run against the best latent model's curve."""
+    import matplotlib.pyplot as plt
+    fig, ax = plt.subplots(figsize=(6, 4))
+    eps, m, sd = seed_averaged(base)
+    ax.plot(eps, m, 'k', label=f'trajectory-space baseline ({len(base)} seeds)')
+    ax.fill_between(eps, m - sd, m + sd, color='k', alpha=0.15)
+    best = max((r for r in rows if math.isfinite(r[LABEL])), key=lambda r: r[LABEL],
+               default=None)
+    if best:
+        be, bm, _ = seed_averaged(load_runs(folder, best['model_id']))
+        ax.plot(be, bm, label=f"best latent model {best['model_id']}")
+    ax.axhline(a['data_efficiency']['reward_target'], color='grey', ls=':',
+               label='reward target')
+    ax.set_xscale('log')
+    ax.set_xlabel('episodes (log)')
+    ax.set_ylabel('mean reward')
+    ax.set_title('data efficiency: latent EM vs direct trajectory search')
+    ax.legend(fontsize=7)
+    return _save(fig, out, 'figure_baseline.png', dpi=110)
+
+
+def _figure_training_curves(folder: Path, out: Path, rows: list[dict]) -> str | None:
+    """The generative models' training logs (beta-VAE KL and reconstruction, InfoGAN G loss);
+    None unless every model has one."""
+    import matplotlib.pyplot as plt
     logs = {r['model_id']: folder / 'models' / r['model_id'] / 'training_log.csv' for r in rows}
-    if all(p.is_file() for p in logs.values()) and logs:
-        fig, axes = plt.subplots(1, 3, figsize=(15, 3.8))
-        for r in rows:
-            with open(logs[r['model_id']]) as f:
-                log = list(csv.DictReader(f))
-            ep = [int(x['epoch']) for x in log]
-            if r['family'] == 'vae':
-                axes[0].plot(ep, [float(x['kl']) for x in log], label=r['model_id'])
-                axes[1].plot(ep, [float(x['recon']) for x in log], label=r['model_id'])
-            else:
-                axes[2].plot(ep, [float(x['g_loss']) for x in log], label=r['model_id'])
-        for t in sorted({r['kl_threshold'] for r in rows if math.isfinite(r['kl_threshold'])}):
-            axes[0].axhline(t, color='grey', ls=':', lw=0.8)
-        axes[0].set_ylim(0, 10)
-        axes[0].set_title('beta-VAE KL per epoch (dotted: thresholds)')
-        axes[1].set_yscale('log')
-        axes[1].set_title('beta-VAE reconstruction MSE per epoch')
-        axes[2].set_title('InfoGAN G loss per epoch')
-        for x in axes:
-            x.set_xlabel('epoch')
-            x.legend(fontsize=6, ncol=3)
-        figs['training'] = _save(fig, out, 'figure_training_curves.png', dpi=100)
-    return figs
+    if not (all(p.is_file() for p in logs.values()) and logs):
+        return None
+    fig, axes = plt.subplots(1, 3, figsize=(15, 3.8))
+    for r in rows:
+        with open(logs[r['model_id']]) as f:
+            log = list(csv.DictReader(f))
+        ep = [int(x['epoch']) for x in log]
+        if r['family'] == 'vae':
+            axes[0].plot(ep, [float(x['kl']) for x in log], label=r['model_id'])
+            axes[1].plot(ep, [float(x['recon']) for x in log], label=r['model_id'])
+        else:
+            axes[2].plot(ep, [float(x['g_loss']) for x in log], label=r['model_id'])
+    for t in sorted({r['kl_threshold'] for r in rows if math.isfinite(r['kl_threshold'])}):
+        axes[0].axhline(t, color='grey', ls=':', lw=0.8)
+    axes[0].set_ylim(0, 10)
+    axes[0].set_title('beta-VAE KL per epoch (dotted: thresholds)')
+    axes[1].set_yscale('log')
+    axes[1].set_title('beta-VAE reconstruction MSE per epoch')
+    axes[2].set_title('InfoGAN G loss per epoch')
+    for x in axes:
+        x.set_xlabel('epoch')
+        x.legend(fontsize=6, ncol=3)
+    return _save(fig, out, 'figure_training_curves.png', dpi=100)
 
 
 def _verdict_table(a: dict) -> str:
@@ -392,25 +424,73 @@ SCOPE = (
     'faithful-EM section shows what the literal eqs. (8)/(9) give.\n')
 
 
+# Columns of the report's tables (markdown and CSV).
+TABLE1_COLUMNS = ['model_id', 'latent_dim', 'kl_threshold', 'beta', 'beta_frozen_epoch', 'kl',
+                  'recon']
+TABLE2_COLUMNS = ['model_id', 'latent_dim', 'info_lambda', 'g_loss', 'i_loss', 'm_loss']
+TABLE5_COLUMNS = ['model_id', 'family', 'l3_mse', 'l3_rmse_x1000']
+ALL_MEASURES_COLUMNS = ['model_id', 'family', 'latent_dim', 'dip', 'dir', 'l3_mse', 'precision',
+                        'recall', LABEL, LABEL_MAX_OVER_SEEDS, 'n_seeds', 'episodes_to_target']
+FINDINGS_COLUMNS = ['key', 'finding', 'source', 'paper', 'rule', 'this_run', 'verdict',
+                    'verdict_max_over_seeds']
+TABLE6_COLUMNS = ['models', 'n_models'] + list(MEASURES)
+
+
 def write_report(folder: Path, profile) -> Path:
-    from latent_policy_common.bags import bag_summary
+    """report/report.md with its CSV tables and PNG figures, from metrics/analysis.json and the
+    campaign's files; returns the markdown's path."""
     a = read_json(folder / 'metrics' / 'analysis.json')
     out = folder / 'report'
     out.mkdir(exist_ok=True)
     rows = a['models']
     vae = [r for r in rows if r['family'] == 'vae']
     gan = [r for r in rows if r['family'] == 'infogan']
-    t1 = ['model_id', 'latent_dim', 'kl_threshold', 'beta', 'beta_frozen_epoch', 'kl', 'recon']
-    t2 = ['model_id', 'latent_dim', 'info_lambda', 'g_loss', 'i_loss', 'm_loss']
-    t5 = ['model_id', 'family', 'l3_mse', 'l3_rmse_x1000']
-    allm = ['model_id', 'family', 'latent_dim', 'dip', 'dir', 'l3_mse', 'precision', 'recall',
-            LABEL, LABEL_MAX_OVER_SEEDS, 'n_seeds', 'episodes_to_target']
-    _csv(out / 'table1_vae.csv', vae, t1)
-    _csv(out / 'table2_infogan.csv', gan, t2)
-    _csv(out / 'table5_l3.csv', rows, t5)
-    _csv(out / 'models.csv', rows, allm)
-    _csv(out / 'findings.csv', a['findings'], ['key', 'finding', 'source', 'paper', 'rule',
-                                               'this_run', 'verdict', 'verdict_max_over_seeds'])
+    _csv(out / 'table1_vae.csv', vae, TABLE1_COLUMNS)
+    _csv(out / 'table2_infogan.csv', gan, TABLE2_COLUMNS)
+    _csv(out / 'table5_l3.csv', rows, TABLE5_COLUMNS)
+    _csv(out / 'models.csv', rows, ALL_MEASURES_COLUMNS)
+    _csv(out / 'findings.csv', a['findings'], FINDINGS_COLUMNS)
+    corr_md = _correlation_tables_md(out, a)
+    ard = a.get('ard_table', [])
+    if ard:
+        _csv(out / 'table6_ard.csv', ard, TABLE6_COLUMNS)
+    figs = _figures(folder, out, a)
+    md = [*_intro_md(folder, profile, rows, a),
+          '## Table 1: beta-VAEs (last epoch)', '', _table(vae, TABLE1_COLUMNS), '',
+          '## Table 2: InfoGANs (last epoch)', '', _table(gan, TABLE2_COLUMNS), '',
+          *_measures_md(rows),
+          '## Tables 3 and 4: Pearson R, p-values and ARD lambda per family', '',
+          '\n\n'.join(corr_md) or a.get('analysis_error', 'n/a'), '',
+          '## Table 6: ARD lambda (lower = more relevant)', '',
+          _table(ard, TABLE6_COLUMNS) if ard else 'n/a', '',
+          *_data_efficiency_md(a.get('data_efficiency', {})),
+          *_figures_md(figs),
+          *_replay_md(folder),
+          *_stages_md(read_json(folder / 'manifest.json')),
+          *_bags_md(folder)]
+    path = out / 'report.md'
+    atomic_write(path, lambda f: f.write('\n'.join(md)), mode='w')
+    return path
+
+
+def _intro_md(folder: Path, profile, rows: list[dict], a: dict) -> list[str]:
+    """The title, the run's size, the scope, and the sections that judge the paper: the
+    findings (Sections 6.3-6.4), prediction before training and faithful EM (eqs. 8/9)."""
+    return [f'# Campaign report: profile `{profile.name}`', '',
+            f'Campaign folder `{folder}`; seed {profile.seed}; data set of '
+            f'{profile.dataset_size} demonstrations; {len(rows)} generative models; policy seeds '
+            f'{list(profile.policy_seeds)}; {profile.em_iterations} EM iterations of '
+            f"{profile.em_batch_size} episodes. Every number below comes from this run's files "
+            '(models/, metrics/, policies/).', '',
+            '## Scope', '', SCOPE,
+            '## Findings compared with the paper', '', _verdict_table(a), '',
+            '## Prediction before training (leave one model out)', '', _prediction_md(a), '',
+            '## Faithful EM (eqs. 8/9 as written) vs the tuned defaults', '', _faithful_md(a),
+            '']
+
+
+def _correlation_tables_md(out: Path, a: dict) -> list[str]:
+    """Tables 3 (beta-VAE) and 4 (InfoGAN): writes each family's CSV, returns its markdown."""
     corr_md = []
     for fam, table in a.get('family_tables', {}).items():
         cols = [c for c in table[0] if c != 'row']
@@ -418,16 +498,65 @@ def write_report(folder: Path, profile) -> Path:
              ['row'] + cols)
         corr_md.append(f'**{fam}** (Table {"3" if fam == "vae" else "4"})\n\n' +
                        _table(table, ['row'] + cols))
-    ard = a.get('ard_table', [])
-    if ard:
-        _csv(out / 'table6_ard.csv', ard, ['models', 'n_models'] + list(MEASURES))
-    figs = _figures(folder, out, a)
-    manifest = read_json(folder / 'manifest.json')
+    return corr_md
+
+
+def _measures_md(rows: list[dict]) -> list[str]:
+    """Table 5 (L3, Section 5.2.2) and every model's measures and labels."""
+    return ['## Table 5: latent local linearity', '',
+            'L3 is the mean over anchors of the test MSE of the affine fits over (x, y, yaw) '
+            "(m² and rad² mixed, as the paper's table says MSE); `l3_rmse_x1000` is the authors'"
+            ' code convention, 1000·sqrt(MSE).', '', _table(rows, TABLE5_COLUMNS), '',
+            '## All measures and labels', '',
+            'label = maximum over iterations of the seed-averaged learning curve (the mean batch '
+            'reward of pi per iteration); label_max_over_seeds = maximum over seeds of each '
+            "seed's maximum (sensitivity); episodes_to_target on the seed-averaged curve.", '',
+            _table(rows, ALL_MEASURES_COLUMNS), '']
+
+
+def _data_efficiency_md(de: dict) -> list[str]:
+    return ['## Data efficiency: latent EM vs the trajectory-space baseline', '',
+            _table([de], list(de)) if de else 'n/a', '']
+
+
+def _figures_md(figs: dict[str, str]) -> list[str]:
+    """Figures 3-5 first, then the others in the order they were drawn."""
+    extra_figs = [f'![{k}]({v})' for k, v in figs.items()
+                  if k not in ('figure3', 'figure4', 'figure5')]
+    return ['## Figures', '',
+            f'![Figure 3]({figs["figure3"]})', '', f'![Figure 4]({figs["figure4"]})', '',
+            f'![Figure 5]({figs["figure5"]})', '', *extra_figs, '']
+
+
+def _replay_md(folder: Path) -> list[str]:
+    """The offline replay's verdict per evaluation and learning curve (report/replay.json)."""
+    replay_path = folder / 'report' / 'replay.json'
+    replay = read_json(replay_path) if replay_path.is_file() else {'evaluations': [],
+                                                                    'curves': []}
+    replay_rows = ([{'what': f'evaluation {r["model_id"]}', 'bag': r.get('bag', ''),
+                     'status': r['status']} for r in replay['evaluations']] +
+                   [{'what': f'learning curve {r["run_id"]}', 'bag': '',
+                     'status': r['status']} for r in replay['curves']])
+    return ['## Offline replay of the bags', '',
+            'Every measure recomputed from the recorded evaluation samples and every learning '
+            'curve rebuilt from the recorded episodes (`replay_bags`), compared with the online '
+            'results.', '',
+            _table(replay_rows, ['what', 'bag', 'status']) if replay_rows else 'no bags', '']
+
+
+def _stages_md(manifest: dict) -> list[str]:
+    """Each stage's status and wall time from the manifest (this one is being written)."""
     from latent_campaign.stages import STAGES
     stage_rows = [{'stage': s, 'status': ('writing this report' if s == 'report' else
                                           manifest['stages'][s]['status']),
                    'seconds': manifest['stages'][s].get('seconds', math.nan)}
                   for s in STAGES if s in manifest['stages']]
+    return ['## Stages', '', _table(stage_rows, ['stage', 'status', 'seconds']), '']
+
+
+def _bags_md(folder: Path) -> list[str]:
+    """Every bag's message count, size, splits and topics (the last section)."""
+    from latent_policy_common.bags import bag_summary
     bags = []
     for b in sorted((folder / 'bags').glob('*')):
         try:
@@ -439,54 +568,5 @@ def write_report(folder: Path, profile) -> Path:
         except FileNotFoundError:
             bags.append({'bag': b.name, 'messages': 0, 'MB': 0.0, 'splits': 0,
                          'topics': 'no closed split'})
-    de = a.get('data_efficiency', {})
-    replay_path = folder / 'report' / 'replay.json'
-    replay = read_json(replay_path) if replay_path.is_file() else {'evaluations': [],
-                                                                    'curves': []}
-    replay_rows = ([{'what': f'evaluation {r["model_id"]}', 'bag': r.get('bag', ''),
-                     'status': r['status']} for r in replay['evaluations']] +
-                   [{'what': f'learning curve {r["run_id"]}', 'bag': '',
-                     'status': r['status']} for r in replay['curves']])
-    extra_figs = [f'![{k}]({v})' for k, v in figs.items()
-                  if k not in ('figure3', 'figure4', 'figure5')]
-    md = [f'# Campaign report: profile `{profile.name}`', '',
-          f'Campaign folder `{folder}`; seed {profile.seed}; data set of '
-          f'{profile.dataset_size} demonstrations; {len(rows)} generative models; policy seeds '
-          f'{list(profile.policy_seeds)}; {profile.em_iterations} EM iterations of '
-          f"{profile.em_batch_size} episodes. Every number below comes from this run's files "
-          '(models/, metrics/, policies/).', '',
-          '## Scope', '', SCOPE,
-          '## Findings compared with the paper', '', _verdict_table(a), '',
-          '## Prediction before training (leave one model out)', '', _prediction_md(a), '',
-          '## Faithful EM (eqs. 8/9 as written) vs the tuned defaults', '', _faithful_md(a), '',
-          '## Table 1: beta-VAEs (last epoch)', '', _table(vae, t1), '',
-          '## Table 2: InfoGANs (last epoch)', '', _table(gan, t2), '',
-          '## Table 5: latent local linearity', '',
-          'L3 is the mean over anchors of the test MSE of the affine fits over (x, y, yaw) '
-          "(m² and rad² mixed, as the paper's table says MSE); `l3_rmse_x1000` is the authors'"
-          ' code convention, 1000·sqrt(MSE).', '', _table(rows, t5), '',
-          '## All measures and labels', '',
-          'label = maximum over iterations of the seed-averaged learning curve (the mean batch '
-          'reward of pi per iteration); label_max_over_seeds = maximum over seeds of each '
-          "seed's maximum (sensitivity); episodes_to_target on the seed-averaged curve.", '',
-          _table(rows, allm), '',
-          '## Tables 3 and 4: Pearson R, p-values and ARD lambda per family', '',
-          '\n\n'.join(corr_md) or a.get('analysis_error', 'n/a'), '',
-          '## Table 6: ARD lambda (lower = more relevant)', '',
-          _table(ard, ['models', 'n_models'] + list(MEASURES)) if ard else 'n/a', '',
-          '## Data efficiency: latent EM vs the trajectory-space baseline', '',
-          _table([de], list(de)) if de else 'n/a', '',
-          '## Figures', '',
-          f'![Figure 3]({figs["figure3"]})', '', f'![Figure 4]({figs["figure4"]})', '',
-          f'![Figure 5]({figs["figure5"]})', '', *extra_figs, '',
-          '## Offline replay of the bags', '',
-          'Every measure recomputed from the recorded evaluation samples and every learning '
-          'curve rebuilt from the recorded episodes (`replay_bags`), compared with the online '
-          'results.', '',
-          _table(replay_rows, ['what', 'bag', 'status']) if replay_rows else 'no bags', '',
-          '## Stages', '', _table(stage_rows, ['stage', 'status', 'seconds']), '',
-          '## Bags', '', _table(bags, ['bag', 'messages', 'MB', 'splits', 'topics'])
-          if bags else 'none', '']
-    path = out / 'report.md'
-    atomic_write(path, lambda f: f.write('\n'.join(md)), mode='w')
-    return path
+    return ['## Bags', '', _table(bags, ['bag', 'messages', 'MB', 'splits', 'topics'])
+            if bags else 'none', '']

@@ -1,18 +1,24 @@
 """EM policy search over latent actions (paper Section 4, Algorithm 1, eqs. (7)-(9)).
 
-One iteration (:meth:`EMTrainer.run_iteration`):
+One iteration (:meth:`EMTrainer.run_iteration`) is one pass of Algorithm 1's outer loop; the
+steps are numbered as the lines of Algorithm 1 and marked so in the code:
 
-1. draw N scene seeds (derived from the run seed and the iteration, so a resumed run draws the
-   same scenes), reset the environment: images s_i and task states z_i;
-2. sample u_i ~ pi_theta(. | s_i) -- always from pi_theta, never from q_phi (Section 4.1) --,
-   map to alpha_i = squash(u_i), generate tau_i = g(alpha_i), execute, get terminal r_i;
-3. E-step (eq. 8): maximise E[q_phi(u|z)/pi_theta(u|s) A - kl_coef KL(q_phi(.|z) || pi_theta(.|s))]
-   over phi, A = r - V(z), up to ``e_epochs`` minibatch epochs inside a KL trust region of
-   radius ``e_kl_limit`` (TRPO's constraint); pi_theta is the (frozen) policy that
-   drew the samples, so the ratio is a proper importance weight;
-4. M-step (eq. 9): minimise KL(q_phi(.|z) || pi_theta(.|s)) over theta, supervised on the
+1. sample states s_i ~ p(s): N scene seeds (derived from the run seed and the iteration, so a
+   resumed run draws the same scenes), reset the environment: images s_i and task states z_i;
+2. sample actions u_i ~ pi_theta(. | s_i) -- always from pi_theta, never from q_phi (Section
+   4.1) --, alpha_i = squash(u_i);
+3. generate motor actions tau_i = g(alpha_i);
+4. execute them and obtain the terminal rewards r_i;
+then ``inner_rounds`` times (Algorithm 1's inner "repeat"):
+5. E-step (eq. 8, the TRPO form of the E-step objective eq. 7): maximise
+   E[q_phi(u|z)/pi_theta(u|s) A - kl_coef KL(q_phi(.|z) || pi_theta(.|s))] over phi,
+   A = r - V(z), up to ``e_epochs`` minibatch epochs inside a KL trust region of radius
+   ``e_kl_limit`` (TRPO's constraint); pi_theta is the (frozen) policy that drew the samples,
+   so the ratio is a proper importance weight;
+6. M-step (eq. 9): minimise KL(q_phi(.|z) || pi_theta(.|s)) over theta, supervised on the
    images (input remapping, Appendix C);
-5. (steps 3-4 repeat ``inner_rounds`` times: Algorithm 1's inner "repeat"), then update V(z).
+and once:
+7. update the value function V(z) on the batch's rewards.
 
 Randomness: network initialisation uses ``config.seed``; every iteration's scene seeds, action
 noise and minibatch orders come from ``latent_policy_common.seeding`` (streams em_scenes,
@@ -27,7 +33,7 @@ import dataclasses
 from dataclasses import dataclass
 import logging
 import time
-from typing import Any, Callable, Optional
+from typing import Any, Callable, NamedTuple, Optional
 
 import numpy as np
 import torch
@@ -381,7 +387,7 @@ def m_step(pi: ImagePolicy, optimizer: torch.optim.Optimizer, images: torch.Tens
 def value_update(value: ValueFunction, optimizer: torch.optim.Optimizer, z: torch.Tensor,
                  rewards: torch.Tensor, config: EMConfig,
                  generator: torch.Generator) -> dict[str, float]:
-    """Regress V(z) on the batch's rewards (Algorithm 1, last line)."""
+    """Regress V(z) on the batch's rewards (Algorithm 1, step 7)."""
     n = z.shape[0]
     for _ in range(config.value_epochs):
         for idx in _minibatches(n, config.value_minibatch, generator):
@@ -407,6 +413,20 @@ def make_action_space(config: EMConfig):
     if config.method == METHOD_TRAJECTORY_SPACE:
         return TrajectoryActionSpace()
     return LatentActionSpace(config.latent_dim, config.prior, config.action_squash)
+
+
+class _Rollout(NamedTuple):
+    """One iteration's episodes (Algorithm 1, steps 1-4) as the E-, M- and value steps use them."""
+
+    images: torch.Tensor  # s_i, downscaled to config.image_size (uint8)
+    z: torch.Tensor  # task states z_i (float32)
+    u: torch.Tensor  # pre-squash actions u_i drawn from pi_theta
+    logp_old: torch.Tensor  # log pi_theta(u_i | s_i) of the sampling policy
+    pi_mean: torch.Tensor  # pi_theta(.|s_i) that drew u_i: mean
+    pi_log_std: torch.Tensor  # and log std
+    rewards: torch.Tensor  # r_i (float32)
+    rewards_np: np.ndarray  # r_i as the environment returned them
+    success_np: np.ndarray  # (N,) bool
 
 
 class EMTrainer:
@@ -442,69 +462,54 @@ class EMTrainer:
     # --- one iteration ----------------------------------------------------------------------
     def run_iteration(self, on_episodes: Optional[Callable[[EpisodeBatch], None]] = None
                       ) -> IterationLog:
+        """One pass of Algorithm 1's outer loop (steps 1-7, module docstring); ``on_episodes``
+        gets the batch's episodes as soon as their rewards are known."""
         cfg, it = self.config, self.iteration
         t0 = time.perf_counter()
         n = cfg.batch_size
-        # Algorithm 1, step 1: sample states s_i ~ p(s) (N seeded scenes: image s_i, task z_i)
-        seeds = scene_seeds(cfg.seed, it, n)
-        images_raw, z_np = check_reset_output(*self.env.reset(seeds, True), n, True)
-        images = downscale_images(images_raw, cfg.image_size)
-        z = torch.from_numpy(z_np).to(torch.float32)
+        b = self._rollout(it, n, on_episodes)  # Algorithm 1, steps 1-4
 
-        # Algorithm 1, step 2: sample actions alpha_i ~ pi_theta(.|s_i) (Section 4.1: never q_phi)
+        # The advantages A = r - V(z) of eq. (8) (V on the task state: Appendix C), and
+        # KL(q_phi || pi_theta) before the E-step
         with torch.no_grad():
-            pi_mean, pi_log_std = self.pi(images)
-        rng = rng_for(cfg.seed, 'em_actions', it)
-        eps = torch.from_numpy(rng.standard_normal((n, self.action_space.dim)).astype(np.float32))
-        u = pi_mean + pi_log_std.exp() * eps
-        logp_old = diag_gaussian_log_prob(u, pi_mean, pi_log_std)
-        # Algorithm 1, step 3: generate motor actions tau_i <- g(alpha_i)
-        alpha, traj = self.action_space.to_trajectories(u.numpy(), self.env.generate)
-        # Algorithm 1, step 4: obtain the rewards r_i <- r(s_i, tau_i)
-        end, rewards_np, success_np = check_execute_output(
-            *self.env.execute(traj, z_np), n)
-        if on_episodes is not None:
-            on_episodes(EpisodeBatch(it, 0, self.episodes, seeds, images_raw, z_np, alpha, traj,
-                                     end, rewards_np, success_np))
-        rewards = torch.from_numpy(rewards_np).to(torch.float32)
-
-        # Advantages A = r - V(z) for eq. (8)
-        with torch.no_grad():
-            adv = rewards - self.value(z)
+            adv = b.rewards - self.value(b.z)
             adv_std = float(adv.std()) if n > 1 else 0.0
             if cfg.normalize_advantages:
                 adv = (adv - adv.mean()) / (adv.std() + 1e-8) if n > 1 else adv * 0.0
-            qm, qs = self.q(z)
-            kl_start = float(diag_gaussian_kl(qm, qs, pi_mean, pi_log_std).mean())
+            qm, qs = self.q(b.z)
+            kl_start = float(diag_gaussian_kl(qm, qs, b.pi_mean, b.pi_log_std).mean())
 
-        self._push_buffer(images, z)
+        self._push_buffer(b.images, b.z)
         gen = torch_generator(cfg.seed, 'em_minibatch', it)
-        kl_mean, kl_log_std = pi_mean, pi_log_std
-        # Algorithm 1, "repeat": inner_rounds rounds of (E-step, M-step)
+        kl_mean, kl_log_std = b.pi_mean, b.pi_log_std
+        # Algorithm 1, inner "repeat": inner_rounds rounds of (E-step, M-step)
         for round_ in range(cfg.inner_rounds):
             if round_ > 0 and cfg.kl_reference == KL_REFERENCE_CURRENT:
                 with torch.no_grad():
-                    kl_mean, kl_log_std = self.pi(images)
-            # Algorithm 1, step 5: E-step, update q_phi (eq. 8)
-            e_info = e_step(self.q, self.opt_q, z, u, logp_old, adv, kl_mean, kl_log_std, cfg,
-                            gen)
-            # Algorithm 1, step 6: M-step, update pi_theta given q_phi (eq. 9)
+                    kl_mean, kl_log_std = self.pi(b.images)
+            # Algorithm 1, step 5 (eq. 8, the TRPO form of eq. 7): E-step, update q_phi given
+            # {s_i, alpha_i, r_i}
+            e_info = e_step(self.q, self.opt_q, b.z, b.u, b.logp_old, adv, kl_mean, kl_log_std,
+                            cfg, gen)
+            # Algorithm 1, step 6 (eq. 9): M-step, update pi_theta given q_phi and the images
+            # of the M-step buffer
             with torch.no_grad():
                 target_mean, target_log_std = self.q(self._buffer_z)
             m_info = m_step(self.pi, self.opt_pi, self._buffer_images, target_mean,
                             target_log_std, cfg, gen)
         # Algorithm 1, step 7: update the value function V given {z_i, r_i}
-        v_info = value_update(self.value, self.opt_value, z, rewards, cfg, gen)
+        v_info = value_update(self.value, self.opt_value, b.z, b.rewards, cfg, gen)
+        # The eq. (9) residual KL(q_phi || pi_theta) on this batch after the M-step
         with torch.no_grad():
-            pm, ps = self.pi(images)
-            qm, qs = self.q(z)
+            pm, ps = self.pi(b.images)
+            qm, qs = self.q(b.z)
             kl_m = float(diag_gaussian_kl(qm, qs, pm, ps).mean())
         self.iteration += 1
         self.episodes += n
         log = IterationLog(
             iteration=it, episodes=self.episodes, batch_size=n,
-            mean_reward=float(rewards_np.mean()), max_reward=float(rewards_np.max()),
-            min_reward=float(rewards_np.min()), success_rate=float(success_np.mean()),
+            mean_reward=float(b.rewards_np.mean()), max_reward=float(b.rewards_np.max()),
+            min_reward=float(b.rewards_np.min()), success_rate=float(b.success_np.mean()),
             advantage_std=adv_std, kl_q_pi_start=kl_start, kl_e_step=e_info['kl_e_step'],
             kl_m_step=kl_m, e_loss=e_info['e_loss'], e_surrogate=e_info['e_surrogate'],
             ratio_max=e_info['ratio_max'], e_epochs_done=e_info['e_epochs_done'],
@@ -516,6 +521,37 @@ class EMTrainer:
                     'E %.4f M %.4f', it, self.episodes, log.mean_reward, log.success_rate,
                     log.kl_e_step, log.kl_m_step)
         return log
+
+    def _rollout(self, it: int, n: int,
+                 on_episodes: Optional[Callable[[EpisodeBatch], None]]) -> _Rollout:
+        """Algorithm 1, steps 1-4: N episodes of iteration ``it`` with actions from pi_theta."""
+        cfg = self.config
+        # Algorithm 1, step 1: sample states s_i ~ p(s) (N seeded scenes: image s_i, task z_i)
+        seeds = scene_seeds(cfg.seed, it, n)
+        images_raw, z_np = check_reset_output(*self.env.reset(seeds, True), n, True)
+        images = downscale_images(images_raw, cfg.image_size)
+        z = torch.from_numpy(z_np).to(torch.float32)
+
+        # Algorithm 1, step 2: sample actions alpha_i ~ pi_theta(.|s_i) (Section 4.1: never
+        # q_phi): u_i from the Gaussian pi_theta, alpha_i = squash(u_i) in step 3
+        with torch.no_grad():
+            pi_mean, pi_log_std = self.pi(images)
+        rng = rng_for(cfg.seed, 'em_actions', it)
+        eps = torch.from_numpy(rng.standard_normal((n, self.action_space.dim)).astype(np.float32))
+        u = pi_mean + pi_log_std.exp() * eps
+        logp_old = diag_gaussian_log_prob(u, pi_mean, pi_log_std)
+        # Algorithm 1, step 3: generate motor actions tau_i <- g(alpha_i) (the trajectory-space
+        # baseline: tau_i = u_i, clipped, and no alpha_i)
+        alpha, traj = self.action_space.to_trajectories(u.numpy(), self.env.generate)
+        # Algorithm 1, step 4: obtain the rewards r_i <- r(s_i, tau_i)
+        end, rewards_np, success_np = check_execute_output(
+            *self.env.execute(traj, z_np), n)
+        if on_episodes is not None:
+            on_episodes(EpisodeBatch(it, 0, self.episodes, seeds, images_raw, z_np, alpha, traj,
+                                     end, rewards_np, success_np))
+        rewards = torch.from_numpy(rewards_np).to(torch.float32)
+        return _Rollout(images, z, u, logp_old, pi_mean, pi_log_std, rewards, rewards_np,
+                        success_np)
 
     def _push_buffer(self, images: torch.Tensor, z: torch.Tensor) -> None:
         if self._buffer_images is None:

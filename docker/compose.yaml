@@ -31,7 +31,7 @@ services:
     <<: *node
     command: ["ros2", "run", "latent_campaign", "bag_recorder", "--ros-args", "-r", "__ns:=/lp",
               "-p", "bag_path:=/opt/latent_policy/runs/docker/bags/graph"]
-  # The campaign's jobs on a Dask cluster (issue 12): one scheduler and N workers on loopback
+  # The campaign's jobs on a Dask cluster: one scheduler and N workers on loopback
   # (host networking, one machine; on several machines give --host the machine's address and
   # share ./runs).  Each job starts its own nodes in its worker's container with a domain id of
   # its own: the domain-id locks live in a volume every worker shares (lp-domains).
@@ -57,7 +57,7 @@ services:
               "/opt/latent_policy/runs/quick", "--scheduler", "tcp://127.0.0.1:8786"]
     depends_on: [dask_worker]
     profiles: ["cluster"]
-  # The deployed policy (issue 11) as a managed node on the controller topic, with the bundle's
+  # The deployed policy (README "Deploying a trained policy") as a managed node on the controller topic, with the bundle's
   # generator in-process; a bundle comes from `export_policy` (README "Deploying a trained policy").
   visuomotor_policy:
     <<: *node

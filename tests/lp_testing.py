@@ -34,7 +34,7 @@ def campaign_results(folder: Path) -> dict:
     """Every number a campaign keeps, as JSON values: metrics, learning curves (run.json; not
     the faithful-EM runs, whose curves were seen to differ between two runs) and the models'
     final losses and weight hashes.  ``GOLDEN_TINY``: the tiny profile's, recorded from the
-    campaign before its jobs moved to Dask (issue 12)."""
+    campaign before its jobs moved to Dask."""
     out = {}
     for f in sorted((folder / 'metrics').glob('*.json')):
         if f.name != 'analysis.json':

@@ -5,8 +5,9 @@
 - every pip pin of the image is the project's pin (requirements.txt);
 - every compose service runs `ros2 run <pkg> <exe>` for an executable the package declares, and
   the graph's four nodes each have a service;
-- the Dask services (issue 12) run the pinned `dask` CLI on loopback: a scheduler, a scalable
-  worker that shares the domain-id locks and the campaign folder, and a campaign on it.
+- the Dask services (the campaign's jobs, README "Running on a cluster") run the pinned `dask`
+  CLI on loopback: a scheduler, a scalable worker that shares the domain-id locks and the
+  campaign folder, and a campaign on it.
 """
 from __future__ import annotations
 

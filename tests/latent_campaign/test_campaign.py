@@ -75,7 +75,7 @@ def test_tiny_campaign_killed_mid_stage_resumes_and_reports(tmp_path, node_env):
     bags = {p.name for p in (folder / 'bags').iterdir()}
     assert {'evaluation_VAE5_0', 'policies_GAN9_0_0', 'baseline_baseline_0_0'} <= bags, bags
     assert any(b.endswith('_0_1') for b in bags), bags  # the run the kill stopped
-    # The same numbers as the campaign before its jobs moved to Dask (issue 12), resumed or not.
+    # The same numbers as the campaign before its jobs moved to Dask, resumed or not.
     assert campaign_results(folder) == json.loads(GOLDEN_TINY.read_text())
 
     # The report's tables hold this run's numbers.

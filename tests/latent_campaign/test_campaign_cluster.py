@@ -1,4 +1,4 @@
-"""The campaign on a real multi-process Dask cluster (issue 12): ``dask scheduler`` and two
+"""The campaign on a real multi-process Dask cluster: ``dask scheduler`` and two
 ``dask worker`` processes started here on 127.0.0.1, the tiny profile's dataset, models,
 evaluation and policies stages through ``campaign --scheduler``; one worker process is
 SIGKILLed in the middle of a policy job: the job runs again, resumes from its checkpoint and

@@ -193,32 +193,29 @@ class EvaluatorNode(Node):
         return self._datasets[path]
 
     # --- the goal -------------------------------------------------------------------------
-    def execute(self, goal_handle):
-        goal = goal_handle.request
+    def check_goal(self, goal):
+        """(settings, data set, served model's info, result path) of a goal the evaluator can
+        run; raises _Refused(status, message) otherwise (the model is selected here)."""
         R = EvaluateModel.Result
-        result = R()
-
-        def finish(status: int, message: str):
-            return finish_goal(self, goal_handle, result, status, message, goal.model_id)
-
         try:
             settings = settings_from_goal(goal)
             self.check_limits(settings)
         except (ValueError, TypeError, OverflowError) as e:
-            return finish(R.STATUS_INVALID_GOAL, f'invalid settings: {e}')
+            raise _Refused(R.STATUS_INVALID_GOAL, f'invalid settings: {e}') from e
         if not goal.dataset_path:
-            return finish(R.STATUS_INVALID_GOAL, 'dataset_path is required (the training '
-                                                 'end states and trajectories)')
+            raise _Refused(R.STATUS_INVALID_GOAL, 'dataset_path is required (the training '
+                                                  'end states and trajectories)')
         try:
             ds = self._dataset(goal.dataset_path)
         except (OSError, ValueError) as e:
-            return finish(R.STATUS_INVALID_GOAL, f'cannot load data set: {e}')
+            raise _Refused(R.STATUS_INVALID_GOAL, f'cannot load data set: {e}') from e
         try:
             info = self.generator.select(goal.model_id)
         except PeerUnavailableError as e:
-            return finish(R.STATUS_PEER_UNAVAILABLE, str(e))
+            raise _Refused(R.STATUS_PEER_UNAVAILABLE, str(e)) from e
         except PeerError as e:
-            return finish(R.STATUS_INVALID_GOAL, f'unknown model {goal.model_id!r}: {e.reason}')
+            raise _Refused(R.STATUS_INVALID_GOAL,
+                           f'unknown model {goal.model_id!r}: {e.reason}') from e
         try:
             settings.check_latent_dim(int(info.latent_dim))
             n_traj = sampled_trajectories(settings, int(info.latent_dim))
@@ -228,7 +225,21 @@ class EvaluatorNode(Node):
                                  'max_trajectories)')
             path = self.result_path(goal, info.model_id)
         except ValueError as e:
-            return finish(R.STATUS_INVALID_GOAL, str(e))
+            raise _Refused(R.STATUS_INVALID_GOAL, str(e)) from e
+        return settings, ds, info, path
+
+    def execute(self, goal_handle):
+        goal = goal_handle.request
+        R = EvaluateModel.Result
+        result = R()
+
+        def finish(status: int, message: str):
+            return finish_goal(self, goal_handle, result, status, message, goal.model_id)
+
+        try:
+            settings, ds, info, path = self.check_goal(goal)
+        except _Refused as e:
+            return finish(e.status, e.message)
         evaluation_id = f'{info.model_id}-{settings.seed}-{uuid.uuid4().hex[:8]}'
         stamp = lambda: self.get_clock().now().to_msg()  # noqa: E731
 
@@ -276,6 +287,14 @@ class EvaluatorNode(Node):
         s = res.summary()
         return finish(R.STATUS_OK, f'done in {time.monotonic() - t0:.1f} s: ' + ', '.join(
             f'{k}={v:.4g}' for k, v in s.items() if v is not None))
+
+
+class _Refused(Exception):
+    """A goal ended before it ran: its result status and message."""
+
+    def __init__(self, status: int, message: str):
+        super().__init__(message)
+        self.status, self.message = status, message
 
 
 def main(args=None) -> None:

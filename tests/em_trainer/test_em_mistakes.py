@@ -1,6 +1,6 @@
 """One EM iteration against Algorithm 1.
 
-* E-step advantage (eq. 8): A = r - V(z), for a value function that is far from constant (the
+* E-step advantage (eq. 5): A = r - V(z), for a value function that is far from constant (the
   initial V is ~0 by design, so A = r would pass unnoticed at iteration 0 otherwise).
 * Sampling (Section 4.1): the batch's actions are u = mu_pi(s) + sigma_pi(s) eps for the
   iteration's recorded noise eps, alpha = squash(u), never q_phi's sample, while q differs from pi.

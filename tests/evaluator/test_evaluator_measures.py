@@ -144,7 +144,7 @@ def test_pearson_and_tables():
 
 
 def test_paper_settings_on_a_disentangled_generator():
-    """Appendix A at the paper's defaults (gamma 15, D 5, n 200, p 10, 100 permutations)."""
+    """Appendix B at the paper's defaults (gamma 15, D 5, n 200, p 10, 100 permutations)."""
     train = _training(disentangled_end_states, n=3000)
     res = M.evaluate_model(generate=None, end_states_of=disentangled_end_states,
                            prior=contracts.PRIOR_NORMAL, latent_dim=3, training_end_states=train,

@@ -1,4 +1,4 @@
-"""Architectures (paper Appendix B, Tables 7-8), the model grid (Tables 1-2) and specs."""
+"""Architectures (paper Appendix C, Tables 7-8), the model grid (Tables 1-2) and specs."""
 from __future__ import annotations
 
 import pytest

@@ -1,4 +1,4 @@
-"""beta-VAE eq. 10 terms against hand-computed values (fast; the mutation target's guard)."""
+"""beta-VAE eq. 7 terms against hand-computed values (fast; the mutation target's guard)."""
 from __future__ import annotations
 
 import math

@@ -1,4 +1,4 @@
-"""InfoGAN eq. 12: lambda weights the information term in both updates.
+"""InfoGAN eq. 9: lambda weights the information term in both updates.
 
 One :func:`infogan_step` with a fixed seed and optimisers of learning rate 0 (so the D step
 leaves D/Q unchanged and the G step sees the same network as a hand-written reference); the
@@ -66,7 +66,7 @@ def _info_nll(alpha, q_mean):
 
 
 def _reference(info_lambda: float) -> tuple[list[torch.Tensor], list[torch.Tensor], float]:
-    """Eq. 12's D/Q and G gradients and the weighted information term, by hand."""
+    """Eq. 9's D/Q and G gradients and the weighted information term, by hand."""
     model = _model()
     alpha, real = _alpha(), _real()
     fake = model.generator(alpha)
@@ -105,7 +105,7 @@ def test_update_weights_the_information_term_by_lambda(update, info_lambda):
     # tolerance used below.
     assert _max_diff(ref, unweighted) > 100 * 1e-6 * _max_abs(ref)
     assert _max_diff(grads[update], ref) <= 1e-6 * _max_abs(ref)
-    # Table 2's I loss is the lambda-weighted term of eq. 12 (of the G step).
+    # Table 2's I loss is the lambda-weighted term of eq. 9 (of the G step).
     assert out['i_loss'] == pytest.approx(ref_info, rel=1e-5)
 
 

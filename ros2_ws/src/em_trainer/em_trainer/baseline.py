@@ -1,6 +1,6 @@
 """Trajectory-space baseline for the data-efficiency claim (paper Section 1).
 
-The same trust-region bandit optimiser as the latent EM -- eq. (8) E-step on q(tau | z), eq. (9)
+The same trust-region bandit optimiser as the latent EM -- eq. (5) E-step on q(tau | z), eq. (6)
 M-step on the image policy pi(tau | s), the same value function, scene seeds, episode budget and
 reward -- but the action is the 553-dim joint-major trajectory itself and there is no
 generative model: the "generate" step is the identity followed by a clip of every velocity to

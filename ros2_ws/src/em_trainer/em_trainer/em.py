@@ -1,4 +1,4 @@
-"""EM policy search over latent actions (paper Section 4, Algorithm 1, eqs. (7)-(9)).
+"""EM policy search over latent actions (paper Section 4, Algorithm 1, eqs. (4)-(6)).
 
 One iteration (:meth:`EMTrainer.run_iteration`) is one pass of Algorithm 1's outer loop; the
 steps are numbered as the lines of Algorithm 1 and marked so in the code:
@@ -10,13 +10,13 @@ steps are numbered as the lines of Algorithm 1 and marked so in the code:
 3. generate motor actions tau_i = g(alpha_i);
 4. execute them and obtain the terminal rewards r_i;
 then ``inner_rounds`` times (Algorithm 1's inner "repeat"):
-5. E-step (eq. 8, the TRPO form of the E-step objective eq. 7): maximise
+5. E-step (eq. 5, the TRPO form of the E-step objective eq. 4): maximise
    E[q_phi(u|z)/pi_theta(u|s) A - kl_coef KL(q_phi(.|z) || pi_theta(.|s))] over phi,
    A = r - V(z), up to ``e_epochs`` minibatch epochs inside a KL trust region of radius
    ``e_kl_limit`` (TRPO's constraint); pi_theta is the (frozen) policy that drew the samples,
    so the ratio is a proper importance weight;
-6. M-step (eq. 9): minimise KL(q_phi(.|z) || pi_theta(.|s)) over theta, supervised on the
-   images (input remapping, Appendix C);
+6. M-step (eq. 6): minimise KL(q_phi(.|z) || pi_theta(.|s)) over theta, supervised on the
+   images (input remapping, Appendix A);
 and once:
 7. update the value function V(z) on the batch's rewards.
 
@@ -98,12 +98,12 @@ class EMConfig:
     max_std: float = 2.0
     """Upper clamp of the policies' std."""
     kl_coef: float = 0.5
-    """Weight of the KL(q_phi || pi_theta) term in eq. (8) (docs/em_tuning.md)."""
+    """Weight of the KL(q_phi || pi_theta) term in eq. (5) (docs/em_tuning.md)."""
     kl_reference: str = KL_REFERENCE_SAMPLING
-    """pi_theta in eq. (8)'s KL term: 'sampling' (the policy that drew the batch) or 'current'
+    """pi_theta in eq. (5)'s KL term: 'sampling' (the policy that drew the batch) or 'current'
     (re-evaluated after each M-step of the inner loop; differs only when inner_rounds > 1)."""
     normalize_advantages: bool = True
-    """Standardise A = r - V(z) over the batch (zero mean, unit std) before eq. (8); scales the
+    """Standardise A = r - V(z) over the batch (zero mean, unit std) before eq. (5); scales the
     surrogate against the KL term independently of the reward's scale."""
     inner_rounds: int = 1
     """Repetitions of (E-step, M-step) per iteration (Algorithm 1's inner 'repeat')."""
@@ -112,7 +112,7 @@ class EMConfig:
     e_kl_limit: Optional[float] = 1.0
     """Trust-region radius delta (nats) of the E-step, as TRPO's constraint: an epoch whose
     result has batch-mean KL(q_phi || pi_theta) > delta is undone (parameters and Adam state)
-    and the E-step ends.  None: fixed epochs only, the plain penalty form of eq. (8)
+    and the E-step ends.  None: fixed epochs only, the plain penalty form of eq. (5)
     (docs/em_tuning.md)."""
     e_minibatch: int = 32
     """E-step minibatch size."""
@@ -125,7 +125,7 @@ class EMConfig:
     m_lr: float = 3e-3
     """Adam learning rate of pi_theta."""
     m_buffer_size: int = 512
-    """(image, z) pairs of the most recent iterations used by the M-step (eq. (9) needs no
+    """(image, z) pairs of the most recent iterations used by the M-step (eq. (6) needs no
     actions or rewards); batch_size gives the paper's current-batch-only M-step
     (docs/em_tuning.md)."""
     value_epochs: int = 20
@@ -211,8 +211,8 @@ def em_config_overrides(name: str, batch_size: int) -> dict[str, Any]:
     - ``'tuned'`` (default, ``''`` too): the EMConfig defaults, tuned on the grid models of the
       pybullet task (kl_coef 0.5, standardised advantages, a hard 1-nat E-step trust region,
       a 512-scene M-step buffer; bench/bench_em.py).
-    - ``'paper'``: eqs. (8) and (9) as written: KL weight 1, raw advantage A = r - V(z), no
-      hard trust region (the KL term of eq. (8) is the only one), and an M-step on the
+    - ``'paper'``: eqs. (5) and (6) as written: KL weight 1, raw advantage A = r - V(z), no
+      hard trust region (the KL term of eq. (5) is the only one), and an M-step on the
       current batch only (Algorithm 1).
     """
     if name in ('', EM_CONFIG_TUNED):
@@ -238,12 +238,12 @@ class IterationLog:
     advantage_std: float  # std of r - V(z) before normalisation
     kl_q_pi_start: float  # KL(q_phi || pi_theta) on the batch before the E-step
     kl_e_step: float  # KL(q_phi || pi_theta_sampling) after the E-step (trust region used)
-    kl_m_step: float  # KL(q_phi || pi_theta) on the batch after the M-step (eq. 9 residual)
-    e_loss: float  # eq. (8) loss (negated objective) on the full batch after the E-step
+    kl_m_step: float  # KL(q_phi || pi_theta) on the batch after the M-step (eq. 6 residual)
+    e_loss: float  # eq. (5) loss (negated objective) on the full batch after the E-step
     e_surrogate: float  # E[q/pi A] after the E-step
     ratio_max: float  # max importance ratio q/pi after the E-step
     e_epochs_done: int  # E-step epochs accepted (< e_epochs when the trust region stopped it)
-    m_loss: float  # mean eq. (9) KL over the M-step buffer after the M-step
+    m_loss: float  # mean eq. (6) KL over the M-step buffer after the M-step
     value_loss: float  # MSE of V on the batch after its update
     pi_std: float  # mean std of pi_theta after the M-step
     q_std: float  # mean std of q_phi after the E-step
@@ -289,13 +289,13 @@ def _minibatches(n: int, size: int, generator: torch.Generator):
         yield perm[start:start + size]
 
 
-# --- losses (eqs. 8, 9) ---------------------------------------------------------------------
+# --- losses (eqs. 5, 6) ---------------------------------------------------------------------
 
 def e_step_loss(q_mean: torch.Tensor, q_log_std: torch.Tensor, actions: torch.Tensor,
                 logp_old: torch.Tensor, advantages: torch.Tensor, pi_mean: torch.Tensor,
                 pi_log_std: torch.Tensor, kl_coef: float = 1.0
                 ) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
-    """Negated eq. (8): -mean_i[q(u_i|z_i) / pi(u_i|s_i) A_i - kl_coef KL(q(.|z_i) || pi(.|s_i))].
+    """Negated eq. (5): -mean_i[q(u_i|z_i) / pi(u_i|s_i) A_i - kl_coef KL(q(.|z_i) || pi(.|s_i))].
 
     ``logp_old`` = log pi(u_i | s_i) of the policy that sampled u_i; ``pi_mean``/``pi_log_std``
     parametrise the pi of the KL term (both held constant).
@@ -311,7 +311,7 @@ def e_step_loss(q_mean: torch.Tensor, q_log_std: torch.Tensor, actions: torch.Te
 
 def m_step_loss(q_mean: torch.Tensor, q_log_std: torch.Tensor, pi_mean: torch.Tensor,
                 pi_log_std: torch.Tensor) -> torch.Tensor:
-    """Eq. (9): mean_i KL(q_phi(.|z_i) || pi_theta(.|s_i)), q held constant."""
+    """Eq. (6): mean_i KL(q_phi(.|z_i) || pi_theta(.|s_i)), q held constant."""
     return diag_gaussian_kl(q_mean.detach(), q_log_std.detach(), pi_mean, pi_log_std).mean()
 
 
@@ -326,7 +326,7 @@ def e_step(q: VariationalPolicy, optimizer: torch.optim.Optimizer, z: torch.Tens
            actions: torch.Tensor, logp_old: torch.Tensor, advantages: torch.Tensor,
            pi_mean: torch.Tensor, pi_log_std: torch.Tensor, config: EMConfig,
            generator: torch.Generator) -> dict[str, float]:
-    """Update q_phi by ``config.e_epochs`` minibatch epochs of Adam on eq. (8)."""
+    """Update q_phi by ``config.e_epochs`` minibatch epochs of Adam on eq. (5)."""
     n = z.shape[0]
 
     def full_batch():
@@ -363,7 +363,7 @@ def e_step(q: VariationalPolicy, optimizer: torch.optim.Optimizer, z: torch.Tens
 def m_step(pi: ImagePolicy, optimizer: torch.optim.Optimizer, images: torch.Tensor,
            q_mean: torch.Tensor, q_log_std: torch.Tensor, config: EMConfig,
            generator: torch.Generator) -> dict[str, float]:
-    """Update pi_theta by ``config.m_epochs`` minibatch epochs of Adam on eq. (9).
+    """Update pi_theta by ``config.m_epochs`` minibatch epochs of Adam on eq. (6).
 
     The images are scaled once for all epochs (ImagePolicy.scale is elementwise: the same
     minibatch inputs, bit for bit, as scaling each minibatch).
@@ -469,7 +469,7 @@ class EMTrainer:
         n = cfg.batch_size
         b = self._rollout(it, n, on_episodes)  # Algorithm 1, steps 1-4
 
-        # The advantages A = r - V(z) of eq. (8) (V on the task state: Appendix C), and
+        # The advantages A = r - V(z) of eq. (5) (V on the task state: Appendix A), and
         # KL(q_phi || pi_theta) before the E-step
         with torch.no_grad():
             adv = b.rewards - self.value(b.z)
@@ -487,11 +487,11 @@ class EMTrainer:
             if round_ > 0 and cfg.kl_reference == KL_REFERENCE_CURRENT:
                 with torch.no_grad():
                     kl_mean, kl_log_std = self.pi(b.images)
-            # Algorithm 1, step 5 (eq. 8, the TRPO form of eq. 7): E-step, update q_phi given
+            # Algorithm 1, step 5 (eq. 5, the TRPO form of eq. 4): E-step, update q_phi given
             # {s_i, alpha_i, r_i}
             e_info = e_step(self.q, self.opt_q, b.z, b.u, b.logp_old, adv, kl_mean, kl_log_std,
                             cfg, gen)
-            # Algorithm 1, step 6 (eq. 9): M-step, update pi_theta given q_phi and the images
+            # Algorithm 1, step 6 (eq. 6): M-step, update pi_theta given q_phi and the images
             # of the M-step buffer
             with torch.no_grad():
                 target_mean, target_log_std = self.q(self._buffer_z)
@@ -499,7 +499,7 @@ class EMTrainer:
                             target_log_std, cfg, gen)
         # Algorithm 1, step 7: update the value function V given {z_i, r_i}
         v_info = value_update(self.value, self.opt_value, b.z, b.rewards, cfg, gen)
-        # The eq. (9) residual KL(q_phi || pi_theta) on this batch after the M-step
+        # The eq. (6) residual KL(q_phi || pi_theta) on this batch after the M-step
         with torch.no_grad():
             pm, ps = self.pi(b.images)
             qm, qs = self.q(b.z)

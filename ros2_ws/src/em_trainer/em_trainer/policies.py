@@ -1,12 +1,12 @@
-"""Policies of the EM policy search (paper Section 4, Appendix C) and Gaussian helpers.
+"""Policies of the EM policy search (paper Section 4, Appendix A) and Gaussian helpers.
 
 * :class:`ImagePolicy` is pi_theta(alpha | s): a small CNN on the RGB observation s giving a
   diagonal Gaussian over the (pre-squash) latent action.  The trunk ends in a spatial softmax
   (expected feature-point coordinates, as in guided policy search) concatenated with globally
   pooled features, so object position and colour/orientation are both easy to read out.
 * :class:`VariationalPolicy` is q_phi(alpha | z): an MLP on the normalised compact task state z
-  (object x, y, yaw) -- the input remapping trick of Appendix C.
-* :class:`ValueFunction` is V(z), the baseline of the advantage A = r - V (eq. 8).
+  (object x, y, yaw) -- the input remapping trick of Appendix A.
+* :class:`ValueFunction` is V(z), the baseline of the advantage A = r - V (eq. 5).
 
 Both policies have a state-dependent mean and a state-independent, learnable log standard
 deviation (one per action dimension), clamped to [min_log_std, max_log_std].  The mean heads are
@@ -167,7 +167,7 @@ class ImagePolicy(nn.Module):
 
 
 class ValueFunction(nn.Module):
-    """V(z): expected terminal reward of pi_theta from task state z (eq. 8's baseline)."""
+    """V(z): expected terminal reward of pi_theta from task state z (eq. 5's baseline)."""
 
     def __init__(self, hidden_sizes: Sequence[int] = (64, 64)) -> None:
         super().__init__()

@@ -1,4 +1,4 @@
-"""Correlation of the measures with policy performance (Section 6.4, Tables 3, 4 and 6).
+"""Correlation of the measures with policy performance (Section 6.3, Tables 3, 4 and 6).
 
 - Pearson R and its two-sided p-value (scipy.stats.pearsonr) per measure and per family against
   the label (each model's maximum average reward over 3 seeds).

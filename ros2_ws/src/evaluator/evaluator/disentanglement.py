@@ -1,4 +1,4 @@
-"""Disentangling precision and recall, DiP and DiR (Section 5.2.1, Appendix A).
+"""Disentangling precision and recall, DiP and DiR (Section 5.2.1, Appendix B).
 
 Phase 1 (sampling) happens in ``pipeline``; this module is phases 2 and 3 on the recorded end
 states.  For latent dim l, intervention d and resample r, and each end-state component j, a
@@ -7,7 +7,7 @@ resampled training end states) using the 1-D unbiased MMD^2 with k(a, b) = exp(-
 The intervention is significant for j when MMD^2 > c_eta, the (1 - eta) quantile of the null.
 
 Score (decision documented for the campaign): per (l, j), the mean MMD^2 over the significant
-(d, r) pairs out of the p * D performed (the paper's Appendix A, "average MMD score calculated on
+(d, r) pairs out of the p * D performed (the paper's Appendix B, "average MMD score calculated on
 a subset of p * D performed interventions that were significant").  ``dip_score='mean_excess'``
 gives the authors' code's variant, the mean of (MMD^2 - c_eta) over the same pairs.  A (l, j)
 with no significant pair has no score; a latent dim with no scored component contributes nothing.
@@ -89,7 +89,7 @@ def disentanglement(generated: Mapping[tuple[int, int], np.ndarray],
                     settings: EvaluationSettings,
                     progress: Callable[[float], None] | None = None,
                     check_cancel: Callable[[], None] | None = None) -> DisentanglementResult:
-    """Phases 2 and 3 of Appendix A.
+    """Phases 2 and 3 of Appendix B.
 
     generated[(l, d)]: (n, 6) end states of intervention I_d on latent dim l.
     training[(l, d, r)]: (n, 6) resampled training end states of resample r for that test.

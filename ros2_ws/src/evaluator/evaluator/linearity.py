@@ -1,4 +1,4 @@
-"""Latent local linearity, L3 (Section 5.2.2, eq. aff_trans; Section 6.3).
+"""Latent local linearity, L3 (Section 5.2.2, eq. (10); Section 6.3).
 
 For each of the anchors alpha_i drawn from the prior, P points alpha' are drawn uniformly (in
 volume) in the open eps-ball N_eps(alpha_i); an affine map f(alpha') = A alpha' + b is fitted by

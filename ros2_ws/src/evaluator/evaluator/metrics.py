@@ -1,7 +1,7 @@
 """The ROS-free core of the evaluator, in one import.
 
 Measures of Section 5.2 (DiP/DiR, L3, precision/recall), their correlation with policy
-performance (Section 6.4), the orchestration that draws the samples through plain callables
+performance (Section 6.3), the orchestration that draws the samples through plain callables
 (``evaluate_model``), the recomputation from recorded samples (``recompute_from_samples``) and
 the JSON result record.  Nothing here imports rclpy.
 """

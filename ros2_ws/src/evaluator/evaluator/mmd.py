@@ -27,7 +27,7 @@ class MMDTestResult:
 
     @property
     def significant(self) -> bool:
-        """True when the statistic exceeds the critical value (Appendix A: MMD > c_eta)."""
+        """True when the statistic exceeds the critical value (Appendix B: MMD > c_eta)."""
         return bool(self.statistic > self.critical_value)
 
 

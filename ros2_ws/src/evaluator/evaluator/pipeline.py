@@ -229,7 +229,7 @@ class _Sampler:
 
 def _sample_dip_dir(sampler: _Sampler, prior: str, latent_dim: int,
                     train_es: np.ndarray) -> None:
-    """DiP/DiR phase 1 (Section 5.2.1, Appendix A): for every latent dim l and intervention
+    """DiP/DiR phase 1 (Section 5.2.1, Appendix B): for every latent dim l and intervention
     alpha_l = I_d, the end states S_g^{l-I_d} of n prior samples, then the p resampled training
     sets S_r of n end states each (drawn without replacement)."""
     settings = sampler.settings
@@ -369,7 +369,7 @@ def recompute_from_samples(records: Iterable[SampleRecord | Mapping[str, Any]],
 def _compute_dip_dir(by_kind: _ByKind, settings: EvaluationSettings,
                      progress: Callable[[float], None] | None,
                      check_stop: Callable[[], None]) -> DisentanglementResult:
-    """DiP/DiR (Section 5.2.1, Appendix A phases 2-3) from the intervention and training
+    """DiP/DiR (Section 5.2.1, Appendix B phases 2-3) from the intervention and training
     resample records, after checking their sizes and intervention values."""
     n = settings.samples_per_intervention
     gen = by_kind[KIND_INTERVENTION]

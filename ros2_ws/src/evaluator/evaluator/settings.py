@@ -23,7 +23,7 @@ MEASURE_L3 = 'l3'
 MEASURE_PRECISION_RECALL = 'precision_recall'
 MEASURES = (MEASURE_DIP_DIR, MEASURE_L3, MEASURE_PRECISION_RECALL)
 
-# DiP/DiR per-latent score (Appendix A).  'mean_mmd' is the paper's definition: the mean MMD^2
+# DiP/DiR per-latent score (Appendix B).  'mean_mmd' is the paper's definition: the mean MMD^2
 # over the significant interventions.  'mean_excess' is the authors' code: the mean of
 # (MMD^2 - critical value) over the significant interventions.
 DIP_SCORE_MEAN_MMD = 'mean_mmd'
@@ -38,7 +38,7 @@ MAX_LATENT_RANGE = 10.0
 
 @dataclass(frozen=True)
 class EvaluationSettings:
-    """Every parameter of the measures; defaults are the paper's (Section 6.3, Appendix A)."""
+    """Every parameter of the measures; defaults are the paper's (Section 6.3, Appendix B)."""
 
     seed: int = 0
     """Seed of every random stream of one model's evaluation (``seeding.rng_for``)."""
@@ -47,7 +47,7 @@ class EvaluationSettings:
     components: tuple[int, ...] = contracts.METRIC_COMPONENT_INDICES
     """End-state components used by DiP/DiR and L3 (N_s = 3: x, y, yaw)."""
 
-    # --- DiP / DiR (Section 5.2.1, Appendix A) ---
+    # --- DiP / DiR (Section 5.2.1, Appendix B) ---
     mmd_gamma: float = 15.0
     """Kernel k(a, b) = exp(-gamma ||a - b||^2)."""
     interventions: int = 5
@@ -159,7 +159,7 @@ class EvaluationSettings:
                              f'of {latent_dim} latent dims (needs >= {latent_dim + 1})')
 
     def resolved_intervention_range(self, prior: str) -> float:
-        """a of Appendix A for a prior (contracts.INTERVENTION_RANGE unless set)."""
+        """a of Appendix B for a prior (contracts.INTERVENTION_RANGE unless set)."""
         if self.intervention_range is not None:
             return float(self.intervention_range)
         if prior not in contracts.INTERVENTION_RANGE:
@@ -186,7 +186,7 @@ class EvaluationSettings:
 
 
 def intervention_values(interventions: int, half_range: float) -> np.ndarray:
-    """I_d = -a + 2a (d - 1) / (D - 1), d = 1..D (Appendix A), rounded to float32 (the latents'
+    """I_d = -a + 2a (d - 1) / (D - 1), d = 1..D (Appendix B), rounded to float32 (the latents'
     dtype), returned as float64 holding those float32 values."""
     d = np.arange(interventions, dtype=np.float64)
     vals = -half_range + 2.0 * half_range * d / (interventions - 1)

@@ -1,6 +1,6 @@
 """beta-VAE and InfoGAN trajectory models: training, checkpoints, registry, generator node.
 
-ROS-free core (paper Section 5.1, Appendix B):
+ROS-free core (paper Section 5.1, Appendix C):
 
 - ``grid``: ModelSpec, TrainConfig, PAPER_GRID (VAE1..VAE9, GAN1..GAN9), QUICK_IDS, profiles.
 - ``training``: train(spec, dataset, out_dir, ...) and the train_generative_model CLI (main).

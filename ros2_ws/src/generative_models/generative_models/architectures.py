@@ -1,4 +1,4 @@
-"""Network architectures of the paper's Appendix B (Tables 7 and 8).
+"""Network architectures of the paper's Appendix C (Tables 7 and 8).
 
 Trajectories travel through the networks flattened joint-major to 553 values
 (contracts.TRAJECTORY_DIM): element ``j * 79 + t`` is joint ``j`` at step ``t``, so a plain
@@ -29,7 +29,7 @@ def _linear_bn_relu(n_in: int, n_out: int) -> list[nn.Module]:
 
 class Generator(nn.Module):
     """g(alpha): Linear(Na,128)+BN+ReLU, Linear(128,256)+BN+ReLU, Linear(256,512)+BN+ReLU,
-    Linear(512,553), reshaped joint-major to (7, 79) (Appendix B, Table 7).
+    Linear(512,553), reshaped joint-major to (7, 79) (Appendix C, Table 7).
 
     The VAE decoder and the InfoGAN generator are this same network.
     """
@@ -53,7 +53,7 @@ class Generator(nn.Module):
 class Encoder(nn.Module):
     """q(alpha | tau) of the beta-VAE: the generator mirrored, Linear(553,512)+BN+ReLU,
     Linear(512,256)+BN+ReLU, Linear(256,128)+BN+ReLU, then two Linear(128,Na) heads for the
-    mean and the log standard deviation of the diagonal Gaussian posterior (Appendix B.1).
+    mean and the log standard deviation of the diagonal Gaussian posterior (Appendix C.1).
     """
 
     def __init__(self, latent_dim: int):
@@ -75,7 +75,7 @@ class Encoder(nn.Module):
 
 
 class DiscriminatorQ(nn.Module):
-    """InfoGAN discriminator D and Q network sharing their body (Appendix B.2, Table 8).
+    """InfoGAN discriminator D and Q network sharing their body (Appendix C.2, Table 8).
 
     Shared: Linear(553,256)+ReLU, Linear(256,128)+ReLU.  D head: Linear(128,1)+Sigmoid.
     Q head: Linear(128,64), Linear(64,Na) -- the mean of a unit-variance Gaussian

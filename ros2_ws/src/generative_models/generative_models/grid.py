@@ -32,13 +32,13 @@ class ModelSpec:
     model_id: str
     """Stable id, also the folder name under models/ (e.g. 'VAE4', 'GAN7')."""
     family: str
-    """'vae' (beta-VAE, eq. 10) or 'infogan' (eq. 12)."""
+    """'vae' (beta-VAE, eq. 7) or 'infogan' (eq. 9)."""
     latent_dim: int
     """N_alpha, the latent size."""
     kl_threshold: float | None = None
     """beta-VAE only: beta rises until the KL term drops below this value (Section 6.2)."""
     info_lambda: float | None = None
-    """InfoGAN only: weight lambda of the mutual-information term of eq. 12."""
+    """InfoGAN only: weight lambda of the mutual-information term of eq. 9."""
 
     def __post_init__(self):
         if not _ID_RE.match(self.model_id or ''):
@@ -129,7 +129,7 @@ class TrainConfig:
     """How a model is trained (one per family and profile; override fields with replace())."""
 
     epochs: int
-    """Passes over the data set (paper: 10000 for VAEs, 1000 for InfoGANs, Appendix B)."""
+    """Passes over the data set (paper: 10000 for VAEs, 1000 for InfoGANs, Appendix C)."""
     lr: float
     """Adam learning rate (paper: 1e-4 VAE; 2e-4 for InfoGAN's G and D)."""
     batch_size: int = 256

@@ -1,9 +1,9 @@
-"""InfoGAN (paper Section 5.1, eq. 12) and the per-element [-1, 1] data scaler.
+"""InfoGAN (paper Section 5.1, eq. 9) and the per-element [-1, 1] data scaler.
 
 All N_alpha latent dims are the code alpha ~ U(-1, 1) (no separate noise input); Q models a
 unit-variance Gaussian over alpha whose mean is the Q head's output.  One training step:
 
-1. D step (maximise eq. 12 over D; Q, which shares D's body, is trained here too)::
+1. D step (maximise eq. 9 over D; Q, which shares D's body, is trained here too)::
 
        m_loss = 0.5 * (BCE(D(tau), 1) + BCE(D(g(alpha)), 0))
        loss_D = m_loss + i_loss(g(alpha) detached)
@@ -14,9 +14,9 @@ unit-variance Gaussian over alpha whose mean is the Q head's output.  One traini
        i_loss = lambda * mean over the batch of 0.5 * ||alpha - Q_mean(g(alpha))||^2
        loss_G = g_loss + i_loss
 
-``i_loss`` is eq. 12's right term (-lambda E log Q(alpha|tau) up to the Gaussian's constant).
+``i_loss`` is eq. 9's right term (-lambda E log Q(alpha|tau) up to the Gaussian's constant).
 The recorded columns are Table 2's: G loss = ``g_loss``, I loss = ``i_loss`` (weighted by
-lambda, as in eq. 12), M loss = ``m_loss``, the discriminator's loss averaged over real and
+lambda, as in eq. 9), M loss = ``m_loss``, the discriminator's loss averaged over real and
 fake (the paper does not define its M loss; its values 0.54-0.78 sit where a mean BCE does).
 """
 from __future__ import annotations

@@ -76,7 +76,7 @@ def _batches(n: int, batch_size: int, order: torch.Generator) -> list[torch.Tens
 
 
 class _VAETrainer:
-    """beta-VAE epochs (eq. 10) with the beta schedule of Section 6.2."""
+    """beta-VAE epochs (eq. 7) with the beta schedule of Section 6.2."""
 
     family = FAMILY_VAE
 
@@ -132,7 +132,7 @@ class _VAETrainer:
 
 
 class _InfoGANTrainer:
-    """InfoGAN epochs (eq. 12) on data scaled to [-1, 1]."""
+    """InfoGAN epochs (eq. 9) on data scaled to [-1, 1]."""
 
     family = FAMILY_INFOGAN
 
@@ -364,8 +364,8 @@ def _save_checkpoint(run: _Run, epoch: int) -> None:
 
 
 def _run_epoch(run: _Run, epoch: int) -> dict:
-    """Epoch ``epoch`` (0-based) of the family's step: the beta-VAE loss of eq. (10) with the
-    beta schedule of Section 6.2, or the InfoGAN game of eq. (12); its row is logged."""
+    """Epoch ``epoch`` (0-based) of the family's step: the beta-VAE loss of eq. (7) with the
+    beta schedule of Section 6.2, or the InfoGAN game of eq. (9); its row is logged."""
     t0 = time.perf_counter()
     row = run.trainer.run_epoch(run.data, _batches(run.data.shape[0], run.config.batch_size,
                                                    run.order), run.noise)

@@ -1,6 +1,6 @@
-"""beta-VAE (paper Section 5.1, eq. 10) and its beta schedule (Section 6.2).
+"""beta-VAE (paper Section 5.1, eq. 7) and its beta schedule (Section 6.2).
 
-Loss minimised per mini-batch (the negative of eq. 10)::
+Loss minimised per mini-batch (the negative of eq. 7)::
 
     L = recon + beta * KL
     recon = mean over the batch and the 553 elements of (tau - g(alpha'))^2,  alpha' ~ q(alpha|tau)
@@ -65,7 +65,7 @@ def reconstruction_loss(recon: torch.Tensor, tau: torch.Tensor) -> torch.Tensor:
 
 def vae_loss(model: BetaVAE, tau: torch.Tensor, beta: float,
              noise: torch.Generator | None = None) -> dict[str, torch.Tensor]:
-    """Loss terms of eq. 10 for one mini-batch: {'loss', 'recon', 'kl'}."""
+    """Loss terms of eq. 7 for one mini-batch: {'loss', 'recon', 'kl'}."""
     recon, mean, log_std = model(tau, noise)
     rec = reconstruction_loss(recon, tau)
     kl = kl_to_standard_normal(mean, log_std)

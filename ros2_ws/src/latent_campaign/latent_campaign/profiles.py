@@ -26,7 +26,7 @@ class Profile:
     batch_size: int = 256
     train_config: str = 'paper'
     """generative_models.grid.PROFILES entry giving lr, beta schedule and checkpointing."""
-    # 3. evaluation (Appendix A / Section 6.3)
+    # 3. evaluation (Appendix B / Section 6.3)
     gamma: float = _EVAL.mmd_gamma
     num_interventions: int = _EVAL.interventions
     samples_per_intervention: int = _EVAL.samples_per_intervention

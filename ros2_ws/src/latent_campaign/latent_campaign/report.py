@@ -127,7 +127,7 @@ def data_efficiency(rows: list[dict], base: list[dict], profile) -> dict[str, An
 
 
 def faithful_comparison(folder: Path, profile, rows: list[dict]) -> dict[str, Any] | None:
-    """EM as eqs. (8)/(9) are written (em_config 'paper') against the tuned defaults: the
+    """EM as eqs. (5)/(6) are written (em_config 'paper') against the tuned defaults: the
     model ranking (Spearman over the labels) and the sign of every correlation finding."""
     from latent_campaign.findings import FINDINGS, cell
     from latent_campaign.prediction import spearman
@@ -475,7 +475,7 @@ def write_report(folder: Path, profile) -> Path:
 
 def _intro_md(folder: Path, profile, rows: list[dict], a: dict) -> list[str]:
     """The title, the run's size, the scope, and the sections that judge the paper: the
-    findings (Sections 6.3-6.4), prediction before training and faithful EM (eqs. 8/9)."""
+    findings (Section 6.3), prediction before training and faithful EM (eqs. 5/6)."""
     return [f'# Campaign report: profile `{profile.name}`', '',
             f'Campaign folder `{folder}`; seed {profile.seed}; data set of '
             f'{profile.dataset_size} demonstrations; {len(rows)} generative models; policy seeds '

@@ -69,7 +69,7 @@ GRASP_HEIGHT = 0.035  # m: TCP height above the table top for a top-down grasp
 PRIOR_NORMAL = 'normal'    # beta-VAE: N(0, I)
 PRIOR_UNIFORM = 'uniform'  # InfoGAN: U(-1, 1)
 PRIORS = (PRIOR_NORMAL, PRIOR_UNIFORM)
-# Half-width a of the intervention range [-a, a] for DiP/DiR (Appendix A): 1.5 for N(0, 1),
+# Half-width a of the intervention range [-a, a] for DiP/DiR (Appendix B): 1.5 for N(0, 1),
 # the prior's support (1) for U(-1, 1).
 INTERVENTION_RANGE = {PRIOR_NORMAL: 1.5, PRIOR_UNIFORM: 1.0}
 

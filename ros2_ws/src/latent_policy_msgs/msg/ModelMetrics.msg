@@ -1,4 +1,4 @@
-# All measures of one generative model (paper Section 5.2, Appendix A, Tables 3-6).
+# All measures of one generative model (paper Section 5.2, Appendix B, Tables 3-6).
 std_msgs/Header header
 string model_id
 string family

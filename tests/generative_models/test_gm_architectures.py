@@ -80,7 +80,7 @@ def test_paper_grid_order_matches_tables_1_and_2():
     assert {s.info_lambda for s in quick if s.family == 'infogan'} == {0.1, 1.5, 3.5}
 
 
-def test_profiles_follow_appendix_b():
+def test_profiles_follow_appendix_c():
     assert grid.profile_config('paper', 'vae').epochs == 10000
     assert grid.profile_config('paper', 'vae').lr == 1e-4
     assert grid.profile_config('paper', 'infogan').epochs == 1000

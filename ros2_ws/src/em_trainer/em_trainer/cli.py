@@ -52,7 +52,7 @@ def main(argv=None) -> int:
     ap.add_argument('--batch-size', type=int, default=64)
     ap.add_argument('--reward-target', type=float, default=0.6)
     ap.add_argument('--em-config', choices=('tuned', 'paper'), default='tuned',
-                    help="'tuned' (defaults tuned on the grid models) or 'paper' (eqs. 8/9 "
+                    help="'tuned' (defaults tuned on the grid models) or 'paper' (eqs. 5/6 "
                          'as written: KL weight 1, raw advantage, current-batch M-step)')
     ap.add_argument('--config', help='JSON object of further EMConfig fields')
     ap.add_argument('--threads', type=int, default=1)

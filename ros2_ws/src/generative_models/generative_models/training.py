@@ -428,7 +428,7 @@ def _save_final(run: _Run) -> dict[str, Any]:
 def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog='train_generative_model',
-        description='Train beta-VAE / InfoGAN trajectory models (paper Section 5.1, App. B) '
+        description='Train beta-VAE / InfoGAN trajectory models (paper Section 5.1, App. C) '
                     'into OUTPUT/<model_id>/; an interrupted training resumes when rerun.')
     p.add_argument('--dataset', required=True, help='demonstration data set folder')
     p.add_argument('--model', nargs='+', metavar='ID',

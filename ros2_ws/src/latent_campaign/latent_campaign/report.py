@@ -391,7 +391,7 @@ def _faithful_md(a: dict) -> str:
         return 'Not run in this profile (faithful_seeds is empty).'
     if 'error' in fe:
         return f"n/a ({fe['error']})"
-    return (f"EM with eqs. (8)/(9) as written (KL weight 1, raw advantage A = r - V(z), no "
+    return (f"EM with eqs. (5)/(6) as written (KL weight 1, raw advantage A = r - V(z), no "
             f"hard trust region, M-step on the current batch) on seed(s) {fe['seeds']}, "
             'against the tuned defaults that produced the labels above (kl_coef 0.5, '
             'standardised advantages, 1-nat trust region, 512-scene M-step buffer, tuned on '
@@ -411,7 +411,7 @@ def _faithful_md(a: dict) -> str:
 
 
 SCOPE = (
-    "- The M-step's domain adaptation (Appendix C) is not implemented: the policy is trained "
+    "- The M-step's domain adaptation (Appendix A) is not implemented: the policy is trained "
     'and evaluated in the same simulator.\n'
     '- The robot, its camera, the demonstrations and the reward are substitutes: a pybullet '
     'YuMi with a fixed camera, demonstrations from a minimum-jerk planner (a 3-parameter '
@@ -421,7 +421,7 @@ SCOPE = (
     "paper's 10000 / 1000 epochs (generative_models/grid.py 'study': chosen from probe runs "
     "on the study's data set; the training curves are plotted below).\n"
     '- The labels come from the tuned EM configuration (defaults tuned on grid models); the '
-    'faithful-EM section shows what the literal eqs. (8)/(9) give.\n')
+    'faithful-EM section shows what the literal eqs. (5)/(6) give.\n')
 
 
 # Columns of the report's tables (markdown and CSV).
@@ -485,7 +485,7 @@ def _intro_md(folder: Path, profile, rows: list[dict], a: dict) -> list[str]:
             '## Scope', '', SCOPE,
             '## Findings compared with the paper', '', _verdict_table(a), '',
             '## Prediction before training (leave one model out)', '', _prediction_md(a), '',
-            '## Faithful EM (eqs. 8/9 as written) vs the tuned defaults', '', _faithful_md(a),
+            '## Faithful EM (eqs. 5/6 as written) vs the tuned defaults', '', _faithful_md(a),
             '']
 
 

@@ -89,12 +89,13 @@ class Graph:
         raise TimeoutError(f'service {client.srv_name} did not appear within {timeout:.0f} s')
 
     def wait_for_action(self, client, timeout: float = 60.0) -> None:
+        """Until the server of ``client`` (one of :meth:`action_client`) is up."""
         end = time.monotonic() + timeout
         while time.monotonic() < end:
             if client.wait_for_server(timeout_sec=0.5):
                 return
             self.check_alive()
-        raise TimeoutError(f'action server {client._action_name} did not appear within '
+        raise TimeoutError(f'action server {client.action_name} did not appear within '
                            f'{timeout:.0f} s')
 
     def call(self, client, request, timeout: float = 120.0, resend_after: float | None = 10.0):
@@ -165,8 +166,9 @@ def _thread_safe_action_client():
     from rclpy.action import ActionClient
 
     class ThreadSafeActionClient(ActionClient):
-        def __init__(self, *args, **kwargs):
-            super().__init__(*args, **kwargs)
+        def __init__(self, node, action_type, action_name: str, **kwargs):
+            super().__init__(node, action_type, action_name, **kwargs)
+            self.action_name = action_name  # for messages (rclpy keeps it private)
             self._requests = threading.RLock()
 
         def send_goal_async(self, *args, **kwargs):

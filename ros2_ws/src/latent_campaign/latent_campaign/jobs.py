@@ -95,7 +95,7 @@ _WORKER = None  # this process's Dask worker, for events sent from the graph's t
 
 def emit(ctx: JobContext, **msg) -> None:
     """A progress event to the client (``Client.subscribe_topic``), from any thread of the job
-    (rclpy's feedback callbacks run on the graph's executor); outside a worker: none."""
+    (a task's feedback callbacks run on the graph's executor threads); outside a worker: none."""
     global _WORKER
     try:
         from distributed import get_worker
@@ -231,9 +231,10 @@ def new_bag(root: Path, name: str) -> Path:
 def job_graph(ctx: JobContext, job: str, stop: JobStop, nodes: tuple[str, ...]):
     """A graph of its own for one job: the nodes in ``nodes`` (of 'yumi_sim',
     'trajectory_generator', 'evaluator', 'em_trainer') on a domain id of its own, namespace
-    /<campaign>/<job>; node logs in logs/<job>/.  Stopped (SIGINT, SIGKILL after the grace
-    period) when the job ends, however it ends."""
+    /<campaign>/<job>; node logs in logs/<job>/.  Yields its :class:`CampaignTasks`.  Stopped
+    (SIGINT, SIGKILL after the grace period) when the job ends, however it ends."""
     from latent_campaign.graph import Graph
+    from latent_campaign.tasks import CampaignTasks
     p = ctx.profile
     results = {'results_root': ctx.folder}
     specs = {
@@ -255,7 +256,7 @@ def job_graph(ctx: JobContext, job: str, stop: JobStop, nodes: tuple[str, ...]):
             for n in nodes:
                 pkg, exe, params, pfile = specs[n]
                 g.add(n, pkg, exe, params, params_file=pfile)
-            yield g
+            yield CampaignTasks(g, grace=stop.grace)
         finally:
             t1 = time.monotonic()
             g.close()
@@ -265,97 +266,37 @@ def job_graph(ctx: JobContext, job: str, stop: JobStop, nodes: tuple[str, ...]):
                  t=time.time())
 
 
-def record(ctx: JobContext, g, bag_name: str, topics) -> Path:
+def record(ctx: JobContext, tasks, bag_name: str, topics) -> Path:
+    """The job's bag recorder into a fresh bags/<bag_name>_<k>, subscribed to ``topics``."""
     bag = new_bag(ctx.root, bag_name)
-    g.add('bag_recorder', 'latent_campaign', 'bag_recorder',
-          {'bag_path': str(bag), 'split_seconds': 2.0, 'topics': '[' + ','.join(topics) + ']'})
-    names = [g.node.resolve_topic_name(t) for t in topics]
-    end = time.monotonic() + 60.0
-    while time.monotonic() < end:
-        g.check_alive()
-        missing = [t for t in names if g.node.get_publishers_info_by_topic(t) and not any(
-            i.node_name == 'bag_recorder' for i in g.node.get_subscriptions_info_by_topic(t))]
-        if not missing:
-            time.sleep(0.3)  # matching completes shortly after discovery
-            emit(ctx, ev='graph_up', job=bag_name, t=time.time())
-            return bag
-        time.sleep(0.1)
-    raise JobError(f'the bag recorder did not subscribe to {missing} within 60 s')
-
-
-def catch_up_recorder(g, topic: str, count: int, timeout: float) -> None:
-    """On a stop: give the recorder up to ``timeout`` s to take the ``count`` messages of
-    ``topic`` the job saw, before the graph's SIGINT (no stop checks: the stop is under way)."""
-    from std_srvs.srv import Trigger
-    name = g.node.resolve_topic_name(topic)
-    client = g.node.create_client(Trigger, 'bag_recorder/flush')
-    end = time.monotonic() + timeout
     try:
-        if not client.wait_for_service(timeout_sec=timeout):
-            return
-        while time.monotonic() < end:
-            msg = g.call(client, Trigger.Request(), timeout=max(0.5, end - time.monotonic()))
-            got = dict(kv.split('=', 1) for kv in msg.message.partition('; ')[2].split()
-                       if '=' in kv)
-            if int(got.get(name, 0)) >= count:
-                return
-            time.sleep(0.2)
-    except (TimeoutError, RuntimeError):
-        pass
-    finally:
-        g.node.destroy_client(client)
-
-
-def stop_recording(g, topic: str = '', count: int = 0, timeout: float = 30.0) -> None:
-    """Stop the job's recorder once it holds ``count`` messages of ``topic`` (what this job
-    saw published): a recorder busy writing camera images lags its publishers, and a SIGINT
-    would drop what it has not taken yet.  Without ``topic``: after 0.5 s."""
-    from std_srvs.srv import Trigger
-    time.sleep(0.5)
-    if topic:
-        name = g.node.resolve_topic_name(topic)
-        client = g.node.create_client(Trigger, 'bag_recorder/flush')
-        try:
-            g.wait_for_service(client, 30.0)
-            end = time.monotonic() + timeout
-            while time.monotonic() < end:
-                msg = g.call(client, Trigger.Request(), timeout=30.0).message
-                got = dict(kv.split('=', 1) for kv in msg.partition('; ')[2].split() if '=' in kv)
-                if int(got.get(name, 0)) >= count:
-                    break
-                time.sleep(0.2)
-        finally:
-            g.node.destroy_client(client)
-    g.stop('bag_recorder')
+        tasks.record(bag, topics)
+    except TimeoutError as e:
+        raise JobError(str(e)) from e
+    emit(ctx, ev='graph_up', job=bag_name, t=time.time())
+    return bag
 
 
 @_interruptible
 def evaluation_job(ctx: JobContext, model_id: str, _model=None) -> dict:
-    from latent_policy_msgs.action import EvaluateModel
-    p, stop = ctx.profile, JobStop(ctx)
+    from latent_campaign.tasks import EVALUATE, GoalFailed
+    stop = JobStop(ctx)
     if (ctx.root / 'metrics' / f'{model_id}.json').is_file():
         return {'model_id': model_id}
     emit(ctx, ev='start', stage='evaluation', key=model_id, total=0, unit='')
     t0 = time.monotonic()
     job = f'evaluation_{model_id}'
-    with job_graph(ctx, job, stop, ('yumi_sim', 'trajectory_generator', 'evaluator')) as g:
-        client = g.action_client(EvaluateModel, 'evaluate_model')
-        g.wait_for_action(client, 120.0)
-        bag = record(ctx, g, job, EVAL_TOPICS)
-        goal = EvaluateModel.Goal(
-            model_id=model_id, seed=p.seed, dataset_path=str(ctx.root / 'dataset'),
-            output_dir=str(ctx.root / 'metrics'), gamma=p.gamma,
-            num_interventions=p.num_interventions,
-            samples_per_intervention=p.samples_per_intervention, resamples=p.resamples,
-            permutations=p.permutations, eta=p.eta, l3_anchors=p.l3_anchors,
-            l3_points=p.l3_points, l3_train=p.l3_train, l3_epsilon=p.l3_epsilon,
-            pr_samples=p.pr_samples, pr_k=p.pr_k)
-        res = g.run_action(client, goal, feedback=lambda f: emit(
-            ctx, ev='progress', stage='evaluation', key=model_id, n=0,
-            text=f'{f.stage} {f.progress:.0%}'))
-        if res.status != EvaluateModel.Result.STATUS_OK:
-            raise JobError(f'evaluation of {model_id} failed: {res.message}')
-        stop_recording(g)
+    with job_graph(ctx, job, stop, ('yumi_sim', 'trajectory_generator', 'evaluator')) as tasks:
+        tasks.wait_until_ready(EVALUATE, 120.0)
+        bag = record(ctx, tasks, job, EVAL_TOPICS)
+        try:
+            tasks.evaluate(model_id, str(ctx.root / 'dataset'), str(ctx.root / 'metrics'),
+                           ctx.profile, on_feedback=lambda f: emit(
+                               ctx, ev='progress', stage='evaluation', key=model_id, n=0,
+                               text=f'{f["stage"]} {f["progress"]:.0%}'))
+        except GoalFailed as e:
+            raise JobError(f'evaluation of {model_id} failed: {e.message}') from e
+        tasks.stop_recording()
     return {'model_id': model_id, 'bag': bag.name, 'seconds': time.monotonic() - t0}
 
 
@@ -366,10 +307,7 @@ def policy_job(ctx: JobContext, stage: str, model_id: str, method: str, seed: in
     run's best episode (for the stage's showcase)."""
     import threading
 
-    from rclpy.qos import QoSProfile, ReliabilityPolicy
-
-    from latent_policy_msgs.action import TrainPolicy
-    from latent_policy_msgs.msg import Episode
+    from latent_campaign.tasks import TRAIN_POLICY, GoalFailed
     p, stop = ctx.profile, JobStop(ctx)
     run_name = model_id + (f'_{em_config}_em' if em_config else '')
     key = f'{run_name}/{seed}'
@@ -381,61 +319,29 @@ def policy_job(ctx: JobContext, stage: str, model_id: str, method: str, seed: in
     best: dict = {}
     lock = threading.Lock()
 
-    seen: dict[int, set[int]] = {}  # iteration -> episode indices this job received
-
-    def on_episode(ep):
+    def on_episode(ep: dict) -> None:
         with lock:
-            seen.setdefault(int(ep.iteration), set()).add(int(ep.index))
-            if ep.reward > best.get('reward', -1.0):
-                best.update(reward=float(ep.reward), scene_seed=int(ep.scene_seed),
-                            run_id=ep.run_id, trajectory=[float(x) for x in ep.trajectory.data],
-                            task_state=[ep.task_state.x, ep.task_state.y, ep.task_state.theta])
+            if ep['reward'] > best.get('reward', -1.0):
+                best.update({k: ep[k] for k in ('reward', 'scene_seed', 'run_id', 'trajectory',
+                                                'task_state')})
 
-    with job_graph(ctx, job, stop, ('yumi_sim', 'trajectory_generator', 'em_trainer')) as g:
-        client = g.action_client(TrainPolicy, 'train_policy')
-        g.wait_for_action(client, 120.0)
-        bag = record(ctx, g, job, POLICY_TOPICS)
-        sub = g.node.create_subscription(Episode, 'episodes', on_episode, QoSProfile(
-            depth=1000, reliability=ReliabilityPolicy.RELIABLE))
-        goal = TrainPolicy.Goal(method=method, model_id='' if method != 'latent' else model_id,
-                                seed=seed, iterations=iterations, batch_size=p.em_batch_size,
-                                reward_target=p.reward_target, output_dir=str(out),
-                                em_config=em_config)
+    with job_graph(ctx, job, stop, ('yumi_sim', 'trajectory_generator', 'em_trainer')) as tasks:
+        tasks.wait_until_ready(TRAIN_POLICY, 120.0)
+        bag = record(ctx, tasks, job, POLICY_TOPICS)
         try:
-            res = g.run_action(client, goal, feedback=lambda f: emit(
-                ctx, ev='episodes', stage=stage, key=key, iteration=int(f.iteration),
-                episodes=int(f.episodes), mean_reward=float(f.mean_reward), t=time.time()))
-        except Interrupted:  # the bag keeps every episode this attempt published
-            with lock:
-                episodes = sum(len(v) for v in seen.values())
-            catch_up_recorder(g, 'episodes', episodes, stop.grace)
-            raise
-        if res.status != TrainPolicy.Result.STATUS_OK:
-            raise JobError(f'policy training {key} failed: {res.message}')
+            res = tasks.train_policy(
+                method, model_id, seed, iterations, p.em_batch_size, p.reward_target,
+                str(out), em_config, on_episode=on_episode, on_feedback=lambda f: emit(
+                    ctx, ev='episodes', stage=stage, key=key, t=time.time(), **f))
+        except GoalFailed as e:
+            raise JobError(f'policy training {key} failed: {e.message}') from e
         run = {'model_id': model_id, 'method': method, 'seed': seed,
                'em_config': em_config or 'tuned',
-               'max_average_reward': res.max_average_reward,
-               'mean_rewards': list(res.mean_rewards),
-               'success_rates': list(res.success_rates),
-               'episodes': [int(e) for e in res.episodes],
-               'episodes_to_target': int(res.episodes_to_target),
+               **{k: res[k] for k in ('max_average_reward', 'mean_rewards', 'success_rates',
+                                      'episodes', 'episodes_to_target')},
                'reward_target': p.reward_target}
         write_json(out / 'run.json', run)
-        # The result can come before the last iteration's episodes reached the subscribers:
-        # the bag is closed once this job has them all (the recorder subscribes the same way).
-        last = len(run['episodes']) - 1
-        size = run['episodes'][-1] - (run['episodes'][-2] if last else 0)
-        end = time.monotonic() + 30.0
-        while time.monotonic() < end:
-            with lock:
-                if len(seen.get(last, ())) >= size:
-                    break
-            g.check_alive()
-            time.sleep(0.1)
-        with lock:
-            episodes = sum(len(v) for v in seen.values())
-        stop_recording(g, 'episodes', episodes)
-        g.node.destroy_subscription(sub)
+        tasks.stop_recording('episodes', res['episodes_seen'])
     with lock:
         return {'key': key, 'run': run, 'best': dict(best), 'bag': bag.name}
 
@@ -445,31 +351,21 @@ def showcase_job(ctx: JobContext, stage: str, best: dict) -> dict:
     """The stage's best episode as a robot would show it, into bags/<stage>_showcase_<k>: the
     scene's camera image (640 x 480), then its trajectory as a motion (a joint state per
     0.1 s)."""
-    from latent_policy_common import contracts
-    from latent_policy_common.conversions import to_float64_list
-    from latent_policy_msgs.srv import ExecuteTrajectories, ResetScene
+    from latent_campaign.tasks import SHOWCASE, GoalFailed
     if 'trajectory' not in best:
         return {}
     stop = JobStop(ctx)
     job = f'{stage}_showcase'
-    with job_graph(ctx, job, stop, ('yumi_sim',)) as g:
-        reset = g.node.create_client(ResetScene, 'reset_scene')
-        execute = g.node.create_client(ExecuteTrajectories, 'execute_trajectories')
-        g.wait_for_service(reset)
-        record(ctx, g, job, SHOWCASE_TOPICS)
-        r = g.call(reset, ResetScene.Request(seed=best['scene_seed'], publish_image=True,
-                                             image_width=640, image_height=480))
-        if r.status != 0:
-            raise JobError(f'showcase reset failed: {r.message}')
-        e = g.call(execute, ExecuteTrajectories.Request(
-            num_trajectories=1, num_joints=contracts.NUM_JOINTS, num_steps=contracts.NUM_STEPS,
-            trajectories=best['trajectory'], task_states=to_float64_list(best['task_state']),
-            as_motion=True), timeout=60.0, resend_after=None)  # a motion plays once
-        if e.status != 0:
-            raise JobError(f'showcase motion failed: {e.message}')
-        stop_recording(g)
+    with job_graph(ctx, job, stop, ('yumi_sim',)) as tasks:
+        tasks.wait_until_ready(SHOWCASE, 60.0)
+        record(ctx, tasks, job, SHOWCASE_TOPICS)
+        try:
+            reward = tasks.showcase(best['scene_seed'], best['trajectory'], best['task_state'])
+        except GoalFailed as e:
+            raise JobError(f'showcase {e.task} failed: {e.message}') from e
+        tasks.stop_recording()
     return {'run_id': best['run_id'], 'scene_seed': int(best['scene_seed']),
-            'reward': float(e.rewards[0])}
+            'reward': reward}
 
 
 def shared_folder_probe(path: str, token: str) -> str:

@@ -208,22 +208,6 @@ def render_video(out: Path, records: list[dict], motions: dict[int, np.ndarray],
     return ['video.mp4', 'contact_sheet.png']
 
 
-def wait_recorder(g, topics, timeout: float = 60.0) -> None:
-    """Until the bag recorder subscribes to every wanted topic that has a publisher."""
-    names = [g.node.resolve_topic_name(t) for t in topics]
-    end = time.monotonic() + timeout
-    while True:
-        g.check_alive()
-        pending = [t for t in names if g.node.get_publishers_info_by_topic(t) and all(
-            i.node_name != 'bag_recorder' for i in g.node.get_subscriptions_info_by_topic(t))]
-        if not pending:
-            time.sleep(0.3)
-            return
-        if time.monotonic() > end:
-            raise RuntimeError(f'bag_recorder did not subscribe to {pending} in {timeout} s')
-        time.sleep(0.1)
-
-
 def parse_args(argv):
     ap = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
     src = ap.add_mutually_exclusive_group(required=True)
@@ -292,6 +276,7 @@ def main(argv=None) -> int:
         domain = claim.domain_id
 
     from latent_campaign.graph import Graph
+    from latent_campaign.tasks import catch_up_recorder, wait_for_recorder
     g = Graph(NAMESPACE, domain, out / 'logs')
     records: list[dict] = []
     motions: dict[int, np.ndarray] = {}
@@ -316,7 +301,7 @@ def main(argv=None) -> int:
         for label in ('configure', 'activate'):
             for n in MANAGED:
                 dg.transition(n, label)
-        wait_recorder(g, BAG_TOPICS)
+        wait_for_recorder(g, BAG_TOPICS)
 
         t_trials = time.perf_counter()
         for i, s in enumerate(seeds):
@@ -355,7 +340,6 @@ def main(argv=None) -> int:
                     [r['latency_s'][k] for r in done]))
         # The recorder may lag the last outcome by a moment: let it take every outcome of a
         # completed trial before the graph stops (as the campaign's jobs do).
-        from latent_campaign.jobs import catch_up_recorder
         catch_up_recorder(g, 'scene_outcome', len(done), timeout=30.0)
         if not summary['lost']:
             for label in ('deactivate', 'cleanup'):

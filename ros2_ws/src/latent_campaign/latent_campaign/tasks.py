@@ -1,0 +1,286 @@
+"""The campaign's node graph as tasks, the way nav2_simple_commander's ``BasicNavigator`` offers
+``goToPose()``: one object owns the action and service clients and the subscriptions, builds the
+goals and requests, and answers in plain Python (dicts, floats, :class:`GoalFailed`).  Callers
+(latent_campaign.jobs, latent_deploy.deploy) never build a goal or touch rclpy.
+
+- :meth:`CampaignTasks.evaluate`       EvaluateModel on the ``evaluator`` node (Section 4)
+- :meth:`CampaignTasks.train_policy`   TrainPolicy on the ``em_trainer`` node (Algorithm 1)
+- :meth:`CampaignTasks.showcase`       one episode replayed as a motion on ``yumi_sim``
+- :meth:`CampaignTasks.record` / :meth:`~CampaignTasks.flush_recorder` /
+  :meth:`~CampaignTasks.stop_recording`   the graph's ``bag_recorder``
+"""
+from __future__ import annotations
+
+from pathlib import Path
+import threading
+import time
+from typing import Any, Callable, Iterable
+
+from latent_campaign.graph import Graph
+from latent_campaign.processes import Interrupted
+from latent_campaign.profiles import Profile
+
+Feedback = Callable[[dict], None]
+
+# The task names of :meth:`CampaignTasks.wait_until_ready` and :attr:`GoalFailed.task`.
+EVALUATE, TRAIN_POLICY, SHOWCASE = 'evaluate', 'train_policy', 'showcase'
+
+
+class GoalFailed(RuntimeError):
+    """A goal or request the node answered with a status other than OK: ``status`` (the
+    interface's STATUS_* value), ``message`` (the node's reason), ``task`` (what was asked:
+    'evaluate', 'train_policy', 'reset', 'motion')."""
+
+    def __init__(self, task: str, status: int, message: str):
+        super().__init__(f'{task} failed with status {status}: {message}')
+        self.task, self.status, self.message = task, int(status), message
+
+
+class CampaignTasks:
+    """Tasks on a :class:`~latent_campaign.graph.Graph` whose nodes are up (or coming up):
+    wait for a task's server with :meth:`wait_until_ready`, then call the task."""
+
+    def __init__(self, graph: Graph, grace: float = 5.0):
+        self.graph = graph
+        self.grace = grace  # on a stop, how long the recorder may take to catch up
+        self._clients: dict[str, Any] = {}
+        self._recording = False
+
+    # --- clients -------------------------------------------------------------------------
+    def _client(self, name: str):
+        if name not in self._clients:
+            from latent_policy_msgs.action import EvaluateModel, TrainPolicy
+            from latent_policy_msgs.srv import ExecuteTrajectories, ResetScene
+            g = self.graph
+            make = {
+                'evaluate_model': lambda: g.action_client(EvaluateModel, 'evaluate_model'),
+                'train_policy': lambda: g.action_client(TrainPolicy, 'train_policy'),
+                'reset_scene': lambda: g.node.create_client(ResetScene, 'reset_scene'),
+                'execute_trajectories': lambda: g.node.create_client(
+                    ExecuteTrajectories, 'execute_trajectories'),
+            }
+            self._clients[name] = make[name]()
+        return self._clients[name]
+
+    def wait_until_ready(self, task: str, timeout: float = 120.0) -> None:
+        """Until the server of ``task`` (EVALUATE, TRAIN_POLICY, SHOWCASE) is up; a node of the
+        graph that exits or a stop request ends the wait (``Graph.check_alive``)."""
+        if task == SHOWCASE:
+            self.graph.wait_for_service(self._client('reset_scene'), timeout)
+        else:
+            self.graph.wait_for_action(
+                self._client({EVALUATE: 'evaluate_model', TRAIN_POLICY: 'train_policy'}[task]),
+                timeout)
+
+    # --- tasks ---------------------------------------------------------------------------
+    def evaluate(self, model_id: str, dataset_path: str, output_dir: str, profile: Profile,
+                 on_feedback: Feedback | None = None) -> dict:
+        """Score the model ``model_id`` (served by the graph's trajectory_generator) with the
+        evaluation settings of ``profile``; the evaluator writes ``<output_dir>/<model>.json``.
+        ``on_feedback({'stage', 'progress'})`` as the evaluator reports; returns
+        ``{'result_path'}``.  Raises :class:`GoalFailed` when the evaluator fails."""
+        from latent_policy_msgs.action import EvaluateModel
+        p = profile
+        goal = EvaluateModel.Goal(
+            model_id=model_id, seed=p.seed, dataset_path=dataset_path, output_dir=output_dir,
+            gamma=p.gamma, num_interventions=p.num_interventions,
+            samples_per_intervention=p.samples_per_intervention, resamples=p.resamples,
+            permutations=p.permutations, eta=p.eta, l3_anchors=p.l3_anchors,
+            l3_points=p.l3_points, l3_train=p.l3_train, l3_epsilon=p.l3_epsilon,
+            pr_samples=p.pr_samples, pr_k=p.pr_k)
+        res = self.graph.run_action(self._client('evaluate_model'), goal, feedback=(
+            (lambda f: on_feedback({'stage': f.stage, 'progress': float(f.progress)}))
+            if on_feedback else None))
+        if res.status != EvaluateModel.Result.STATUS_OK:
+            raise GoalFailed(EVALUATE, res.status, res.message)
+        return {'result_path': res.result_path}
+
+    def train_policy(self, method: str, model_id: str, seed: int, iterations: int,
+                     batch_size: int, reward_target: float, output_dir: str, em_config: str = '',
+                     on_feedback: Feedback | None = None,
+                     on_episode: Callable[[dict], None] | None = None) -> dict:
+        """One EM policy run (Algorithm 1) of ``method`` ('latent': over the latent actions of
+        the model ``model_id``; else the trajectory-space baseline, which takes no model) into
+        ``output_dir`` (resumed when it holds a run's checkpoints).
+
+        ``on_feedback({'iteration', 'episodes', 'mean_reward'})`` per iteration;
+        ``on_episode({'iteration', 'index', 'reward', 'scene_seed', 'run_id', 'trajectory',
+        'task_state'})`` per episode the trainer publishes (from the graph's executor threads,
+        one at a time).  Returns the result: ``max_average_reward``, ``mean_rewards``,
+        ``success_rates``, ``episodes`` (cumulative, per iteration), ``episodes_to_target``,
+        and ``episodes_seen``, the episodes this client received, every one of the last
+        iteration's included (waited for up to 30 s: the result can overtake them).
+
+        On a stop (Interrupted) while recording, the recorder is first given up to ``grace`` s
+        to take every episode seen so far, so the bag keeps all that this attempt published.
+        Raises :class:`GoalFailed` when the trainer fails."""
+        from rclpy.qos import QoSProfile, ReliabilityPolicy
+
+        from latent_policy_msgs.action import TrainPolicy
+        from latent_policy_msgs.msg import Episode
+        g = self.graph
+        lock = threading.Lock()
+        seen: dict[int, set[int]] = {}  # iteration -> episode indices received
+
+        def episode(ep) -> None:
+            with lock:
+                seen.setdefault(int(ep.iteration), set()).add(int(ep.index))
+                if on_episode is not None:
+                    on_episode({'iteration': int(ep.iteration), 'index': int(ep.index),
+                                'reward': float(ep.reward), 'scene_seed': int(ep.scene_seed),
+                                'run_id': ep.run_id,
+                                'trajectory': [float(x) for x in ep.trajectory.data],
+                                'task_state': [ep.task_state.x, ep.task_state.y,
+                                               ep.task_state.theta]})
+
+        def count() -> int:
+            with lock:
+                return sum(len(v) for v in seen.values())
+
+        client = self._client('train_policy')
+        sub = g.node.create_subscription(Episode, 'episodes', episode, QoSProfile(
+            depth=1000, reliability=ReliabilityPolicy.RELIABLE))
+        try:
+            goal = TrainPolicy.Goal(method=method,
+                                    model_id=model_id if method == 'latent' else '',
+                                    seed=seed, iterations=iterations, batch_size=batch_size,
+                                    reward_target=reward_target, output_dir=output_dir,
+                                    em_config=em_config)
+            try:
+                res = g.run_action(client, goal, feedback=(
+                    (lambda f: on_feedback({'iteration': int(f.iteration),
+                                            'episodes': int(f.episodes),
+                                            'mean_reward': float(f.mean_reward)}))
+                    if on_feedback else None))
+            except Interrupted:
+                if self._recording:  # the bag keeps every episode this attempt published
+                    self.flush_recorder('episodes', count(), self.grace)
+                raise
+            if res.status != TrainPolicy.Result.STATUS_OK:
+                raise GoalFailed(TRAIN_POLICY, res.status, res.message)
+            episodes = [int(e) for e in res.episodes]
+            # The result can come before the last iteration's episodes reached the subscribers.
+            last = len(episodes) - 1
+            size = episodes[-1] - (episodes[-2] if last else 0)
+            end = time.monotonic() + 30.0
+            while time.monotonic() < end:
+                with lock:
+                    if len(seen.get(last, ())) >= size:
+                        break
+                g.check_alive()
+                time.sleep(0.1)
+            return {'max_average_reward': res.max_average_reward,
+                    'mean_rewards': list(res.mean_rewards),
+                    'success_rates': list(res.success_rates),
+                    'episodes': episodes,
+                    'episodes_to_target': int(res.episodes_to_target),
+                    'episodes_seen': count()}
+        finally:
+            g.node.destroy_subscription(sub)
+
+    def showcase(self, scene_seed: int, trajectory: list[float], task_state: list[float]
+                 ) -> float:
+        """Reset the scene of ``scene_seed`` (publishing its 640 x 480 camera image), then
+        execute ``trajectory`` (NUM_JOINTS x NUM_STEPS) as a motion, a joint state per step;
+        the terminal reward.  Raises :class:`GoalFailed` ('reset' or 'motion')."""
+        from latent_policy_common import contracts
+        from latent_policy_common.conversions import to_float64_list
+        from latent_policy_msgs.srv import ExecuteTrajectories, ResetScene
+        g = self.graph
+        r = g.call(self._client('reset_scene'), ResetScene.Request(
+            seed=scene_seed, publish_image=True, image_width=640, image_height=480))
+        if r.status != 0:
+            raise GoalFailed('reset', r.status, r.message)
+        e = g.call(self._client('execute_trajectories'), ExecuteTrajectories.Request(
+            num_trajectories=1, num_joints=contracts.NUM_JOINTS, num_steps=contracts.NUM_STEPS,
+            trajectories=trajectory, task_states=to_float64_list(task_state),
+            as_motion=True), timeout=60.0, resend_after=None)  # a motion plays once
+        if e.status != 0:
+            raise GoalFailed('motion', e.status, e.message)
+        return float(e.rewards[0])
+
+    # --- the bag recorder ----------------------------------------------------------------
+    def record(self, bag: Path, topics: Iterable[str], timeout: float = 60.0) -> None:
+        """Start the graph's ``bag_recorder`` into ``bag`` (split every 2 s) and wait until it
+        subscribed to each of ``topics`` that has a publisher (TimeoutError after
+        ``timeout`` s)."""
+        topics = tuple(topics)
+        self.graph.add('bag_recorder', 'latent_campaign', 'bag_recorder',
+                       {'bag_path': str(bag), 'split_seconds': 2.0,
+                        'topics': '[' + ','.join(topics) + ']'})
+        self._recording = True
+        wait_for_recorder(self.graph, topics, timeout)
+
+    def flush_recorder(self, topic: str, count: int, timeout: float) -> None:
+        """On a stop: give the recorder up to ``timeout`` s to take ``count`` messages of
+        ``topic`` (see :func:`catch_up_recorder`)."""
+        catch_up_recorder(self.graph, topic, count, timeout)
+
+    def stop_recording(self, topic: str = '', count: int = 0, timeout: float = 30.0) -> None:
+        """Stop the recorder once it holds ``count`` messages of ``topic`` (what this client
+        saw published): a recorder busy writing camera images lags its publishers, and a
+        SIGINT would drop what it has not taken yet.  Without ``topic``: after 0.5 s."""
+        from std_srvs.srv import Trigger
+        g = self.graph
+        time.sleep(0.5)
+        if topic:
+            name = g.node.resolve_topic_name(topic)
+            client = g.node.create_client(Trigger, 'bag_recorder/flush')
+            try:
+                g.wait_for_service(client, 30.0)
+                end = time.monotonic() + timeout
+                while time.monotonic() < end:
+                    msg = g.call(client, Trigger.Request(), timeout=30.0).message
+                    if _recorded(msg, name) >= count:
+                        break
+                    time.sleep(0.2)
+            finally:
+                g.node.destroy_client(client)
+        g.stop('bag_recorder')
+        self._recording = False
+
+
+def wait_for_recorder(g: Graph, topics: Iterable[str], timeout: float = 60.0) -> None:
+    """Until the graph's ``bag_recorder`` subscribes to every one of ``topics`` that has a
+    publisher (TimeoutError after ``timeout`` s)."""
+    names = [g.node.resolve_topic_name(t) for t in topics]
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        g.check_alive()
+        missing = [t for t in names if g.node.get_publishers_info_by_topic(t) and not any(
+            i.node_name == 'bag_recorder' for i in g.node.get_subscriptions_info_by_topic(t))]
+        if not missing:
+            time.sleep(0.3)  # matching completes shortly after discovery
+            return
+        time.sleep(0.1)
+    raise TimeoutError(f'the bag recorder did not subscribe to {missing} within '
+                       f'{timeout:.0f} s')
+
+
+def catch_up_recorder(g: Graph, topic: str, count: int, timeout: float) -> None:
+    """On a stop: give the recorder up to ``timeout`` s to take the ``count`` messages of
+    ``topic`` the caller saw, before the graph's SIGINT (no stop checks: the stop is under
+    way; a recorder that does not answer is given up on quietly)."""
+    from std_srvs.srv import Trigger
+    name = g.node.resolve_topic_name(topic)
+    client = g.node.create_client(Trigger, 'bag_recorder/flush')
+    end = time.monotonic() + timeout
+    try:
+        if not client.wait_for_service(timeout_sec=timeout):
+            return
+        while time.monotonic() < end:
+            msg = g.call(client, Trigger.Request(), timeout=max(0.5, end - time.monotonic()))
+            if _recorded(msg.message, name) >= count:
+                return
+            time.sleep(0.2)
+    except (TimeoutError, RuntimeError):
+        pass
+    finally:
+        g.node.destroy_client(client)
+
+
+def _recorded(flush_message: str, topic: str) -> int:
+    """The messages of ``topic`` the recorder holds, from its flush answer
+    ('...; /ns/topic=N /ns/other=M')."""
+    got = dict(kv.split('=', 1) for kv in flush_message.partition('; ')[2].split() if '=' in kv)
+    return int(got.get(topic, 0))

@@ -12,15 +12,23 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[2]
 SRC = ROOT / 'ros2_ws' / 'src'
-# Modules allowed to import rclpy: the nodes, their rclpy plumbing, and the console entry point
-# that brings a graph up (deploy).  latent_campaign is left out while it is being reshaped.
+# Modules allowed to import rclpy: the nodes, their rclpy plumbing, the console entry point
+# that brings a graph up (deploy), and the campaign's graph client (its node graph and the
+# tasks over it; package/module, as the names are common ones).
 ROS_MODULES = {'node_runtime.py', 'managed.py', 'peers.py', 'deploy.py'}
+ROS_PACKAGE_MODULES = {'latent_campaign/graph.py', 'latent_campaign/tasks.py'}
 NODE_PLUMBING = ('node_runtime', 'managed', 'peers')
-SKIP_PACKAGES = {'latent_campaign', 'latent_policy_msgs'}
+SKIP_PACKAGES = {'latent_policy_msgs'}
+# The campaign's orchestration: it runs graphs only through latent_campaign.tasks, so it never
+# imports rclpy or a message or service package itself (not even inside a function).
+CAMPAIGN_CORE = ('jobs.py', 'campaign.py', 'executor.py', 'report.py', 'findings.py',
+                 'progress.py', 'manifest.py', 'stages.py', 'profiles.py', 'prediction.py',
+                 'replay.py')
 
 
 def _is_ros_module(path: Path) -> bool:
-    return path.name.endswith('_node.py') or path.name in ROS_MODULES
+    return (path.name.endswith('_node.py') or path.name in ROS_MODULES
+            or '/'.join(path.parts[-2:]) in ROS_PACKAGE_MODULES)
 
 
 def _imports(path: Path) -> set[str]:
@@ -49,6 +57,14 @@ def test_core_never_imports_rclpy_or_a_node(path):
     bad = sorted(m for m in _imports(path)
                  if m.split('.')[0] == 'rclpy' or m.split('.')[-1].endswith('_node')
                  or m.split('.')[-1] in NODE_PLUMBING)
+    assert not bad, f'{path.relative_to(ROOT)} imports {bad}'
+
+
+@pytest.mark.parametrize('name', CAMPAIGN_CORE)
+def test_campaign_never_imports_rclpy_or_an_interface_package(name):
+    path = SRC / 'latent_campaign' / 'latent_campaign' / name
+    bad = sorted(m for m in _imports(path) if m.split('.')[0] == 'rclpy'
+                 or m.split('.')[0].endswith('_msgs') or m.split('.')[0] == 'std_srvs')
     assert not bad, f'{path.relative_to(ROOT)} imports {bad}'
 
 

@@ -49,6 +49,7 @@ import threading
 import time
 import traceback
 from types import SimpleNamespace
+from typing import TYPE_CHECKING
 import uuid
 import zlib
 
@@ -67,6 +68,9 @@ from latent_campaign.progress import (
 )
 from latent_campaign.stages import STAGES
 from latent_policy_common.files import write_json
+
+if TYPE_CHECKING:
+    from latent_campaign.executor import Executor
 
 log = logging.getLogger('campaign')
 
@@ -94,7 +98,7 @@ class Campaign:
                                             1 + zlib.crc32(str(folder.resolve()).encode()) % 100))
         self.logs = folder / 'logs'
         self.logs.mkdir(exist_ok=True)
-        self.ex = None  # latent_campaign.executor.Executor while jobs run
+        self.ex: Executor | None = None  # while jobs run
         self.futures: dict[str, dict] = {}  # stage -> item -> Dask future
         self.run_token = uuid.uuid4().hex[:12]
         self._lock = threading.RLock()  # the manifest and job table: main + event threads
@@ -164,6 +168,7 @@ class Campaign:
         return [f for fs in self.futures.values() for f in fs.values()]
 
     def submit(self, stage: str, key: str, fn, *args, gpu: bool = False):
+        assert self.ex is not None, 'a job submitted before the executor opened'
         fut = self.ex.submit(fn, *args, key=f'{stage}:{key}:{self.run_token}',
                              priority=len(STAGES) - STAGES.index(stage.split('_showcase')[0]),
                              gpu=gpu)
@@ -425,13 +430,17 @@ class Campaign:
         return {'models': list(self.profile.models), **({'bags': bags} if bags else {})}
 
     def _policy_stage(self, stage: str):
-        jobs = self._episodes[stage]
-        res = self._wait(stage, 'run', on_done=lambda r: (jobs.left.pop(r['key'], None),
-                                                          jobs.eta()))
+        episode_jobs = self._episodes[stage]
+
+        def on_done(r: dict) -> None:
+            episode_jobs.left.pop(r['key'], None)
+            episode_jobs.eta()
+
+        res = self._wait(stage, 'run', on_done=on_done)
         if not res:
             return {}
-        best = max((r['best'] for r in res.values() if r.get('best')),
-                   key=lambda b: b['reward'], default={})
+        best: dict = max((r['best'] for r in res.values() if r.get('best')),
+                         key=lambda b: b['reward'], default={})
         shown = {}
         if best:
             from latent_campaign import jobs

@@ -124,7 +124,8 @@ def _reap_children(timeout: float) -> None:
     and every child process has exited (a campaign leaves no process behind)."""
     try:
         from multiprocessing import resource_tracker
-        resource_tracker._resource_tracker._stop()  # noqa: SLF001 - stdlib's own clean-up
+        # the stdlib's own clean-up (private, so not in its type stubs)
+        resource_tracker._resource_tracker._stop()  # type: ignore[attr-defined]  # noqa: SLF001
     except Exception:  # noqa: BLE001 - not started, or another Python
         pass
     end = time.monotonic() + timeout

@@ -86,7 +86,8 @@ def significant_correlation(family: str, measure: str, sign: int) -> Callable:
         if not math.isfinite(r) or r * sign <= 0:
             return text, DISAGREES
         return text, AGREES if p < ALPHA else NOT_SIGNIFICANT
-    judge.correlation = (family, measure, sign)  # what the finding is about (faithful-EM check)
+    # what the finding is about (the faithful-EM check reads it)
+    judge.correlation = (family, measure, sign)  # type: ignore[attr-defined]
     return judge
 
 
@@ -108,7 +109,7 @@ def no_significant_correlation(families: Sequence[str], measure: str,
 
 def _ranked(values: Mapping[str, float], reverse: bool) -> list[str]:
     finite = {k: v for k, v in values.items() if math.isfinite(v)}
-    return sorted(finite, key=finite.get, reverse=reverse)
+    return sorted(finite, key=finite.__getitem__, reverse=reverse)
 
 
 def largest_pearson(family: str, measure: str, measures: Sequence[str]) -> Callable:

@@ -72,7 +72,8 @@ class Graph:
         self.stop_request.check()  # a stop request ends every wait on the graph
         for name, p in self.procs.items():
             if not p.alive():
-                raise RuntimeError(f'node {name} exited with {p.proc.returncode}; last output:\n'
+                rc = p.proc.returncode if p.proc is not None else None
+                raise RuntimeError(f'node {name} exited with {rc}; last output:\n'
                                    f'{p.output()[-2000:]}')
 
     def action_client(self, action_type, name: str):
@@ -129,13 +130,13 @@ class Graph:
     def close(self, timeout: float = 10.0) -> None:
         """Stop every node at once (SIGINT to all, then SIGKILL to those still running after
         ``timeout``): a graph's nodes shut down side by side, not one after the other."""
-        procs = [p for p in self.procs.values() if p.alive()]
-        for p in procs:
-            p.proc.send_signal(signal.SIGINT)
+        procs = [p.proc for p in self.procs.values() if p.proc is not None and p.alive()]
+        for proc in procs:
+            proc.send_signal(signal.SIGINT)
         end = time.monotonic() + timeout
-        for p in procs:
+        for proc in procs:
             try:
-                p.proc.wait(max(0.0, end - time.monotonic()))
+                proc.wait(max(0.0, end - time.monotonic()))
             except subprocess.TimeoutExpired:
                 pass
         for name in list(self.procs)[::-1]:

@@ -237,7 +237,7 @@ def job_graph(ctx: JobContext, job: str, stop: JobStop, nodes: tuple[str, ...]):
     from latent_campaign.tasks import CampaignTasks
     p = ctx.profile
     results = {'results_root': ctx.folder}
-    specs = {
+    specs: dict[str, tuple[str, str, dict, Path | None]] = {
         'yumi_sim': ('yumi_sim_bridge', 'yumi_sim',
                      {'execution_mode': p.execution_mode, 'seed': p.seed},
                      share_file('yumi_sim_bridge', 'config/yumi_sim.yaml')),

@@ -58,7 +58,8 @@ class RidgePredictor:
         return self.y_mean + (z - self.z_mean) @ self.coef
 
 
-def spearman(a: Sequence[float], b: Sequence[float]) -> tuple[float, float]:
+def spearman(a: Sequence[float] | np.ndarray, b: Sequence[float] | np.ndarray
+             ) -> tuple[float, float]:
     """(rho, two-sided p) of scipy.stats.spearmanr; (nan, nan) for fewer than 3 or constant."""
     from scipy import stats
     x, y = np.asarray(a, np.float64), np.asarray(b, np.float64)

@@ -22,6 +22,7 @@ from pathlib import Path
 import sys
 import threading
 import time
+from typing import Any, Sequence
 
 from latent_policy_common.files import read_json, write_json
 
@@ -62,7 +63,9 @@ class TrainingLogTail:
     rewrites the file with its history when a training resumes)."""
 
     def __init__(self, path: Path):
-        self.path, self._inode, self._offset, self._header = path, None, 0, None
+        self.path, self._offset = path, 0
+        self._inode: int | None = None
+        self._header: list[str] | None = None
         self._last_epoch = 0
 
     def rows(self) -> list[dict[str, str]]:
@@ -77,7 +80,7 @@ class TrainingLogTail:
             return []
         end = chunk.rfind(b'\n') + 1  # a row still being written waits for the next call
         self._offset += end
-        out = []
+        out: list[dict[str, str]] = []
         for line in chunk[:end].decode().splitlines():
             if not line:
                 continue
@@ -188,7 +191,8 @@ def projection(profile, rates: Rates, jobs: int, device_kind: str | None = None
     per_model = [model_seconds(profile, m, model_epochs(profile, m), rates, kind)
                  for m in profile.models]
     sources = sorted({rates.get(k, kind)[1] for k in ('vae_epoch', 'gan_epoch')})
-    out['models'] = (None if None in per_model else sum(per_model) / max(1, min(
+    out['models'] = (None if None in per_model else sum(
+        s for s in per_model if s is not None) / max(1, min(
         jobs, len(profile.models))), '; '.join(sources))
     rate, src = rates.get(f'evaluation/{profile.name}', kind)
     out['evaluation'] = (None if rate is None else rate * len(profile.models), src)
@@ -240,7 +244,7 @@ class Board:
         self.stage_eta: float | None = None
         self.campaign_eta: float | None = None
         self.unmeasured: list[str] = []
-        self._bars: dict[str, object] = {}
+        self._bars: dict[str, Any] = {}  # tqdm bars
         self._overall = None
         self._stage_bar = None
         self._stage_done = self._stage_total = 0
@@ -298,7 +302,7 @@ class Board:
                            f'{self._stage_total} done | {self._eta_text()}')
 
     def eta(self, stage_s: float | None, campaign_s: float | None,
-            unmeasured: list[str] = ()) -> None:
+            unmeasured: Sequence[str] = ()) -> None:
         """ETAs in seconds; ``unmeasured``: later stages without a rate (not in the sum)."""
         with self._lock:
             self.stage_eta, self.campaign_eta = stage_s, campaign_s

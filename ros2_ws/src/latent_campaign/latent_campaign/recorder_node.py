@@ -83,7 +83,9 @@ class BagRecorder(Node):
             durability=(DurabilityPolicy.TRANSIENT_LOCAL if latched
                         else DurabilityPolicy.VOLATILE))
         self.subs[topic] = self.create_subscription(
-            cls, topic, lambda data, topic=topic: self.on_message(topic, data), qos, raw=True)
+            cls, topic,
+            lambda data, topic=topic: self.on_message(topic, data),  # type: ignore[misc]
+            qos, raw=True)
         self.get_logger().info(f'recording {topic} [{msgtype}] '
                                f'{"reliable" if reliable else "best effort"}')
 

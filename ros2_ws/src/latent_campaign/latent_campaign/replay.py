@@ -17,6 +17,7 @@ import argparse
 from collections import defaultdict
 from pathlib import Path
 import sys
+from typing import Any
 
 import numpy as np
 
@@ -29,14 +30,15 @@ def curves_from_bag(path: Path) -> dict[str, dict[int, dict[int, float]]]:
     runs: dict[str, dict[int, dict[int, float]]] = defaultdict(lambda: defaultdict(dict))
     for m in read_bag(path):
         if m.msgtype.endswith('/Episode'):
-            runs[m.msg.run_id][int(m.msg.iteration)][int(m.msg.index)] = float(m.msg.reward)
+            ep: Any = m.msg  # decoded from the bag's own definition of Episode
+            runs[ep.run_id][int(ep.iteration)][int(ep.index)] = float(ep.reward)
     return runs
 
 
 def replay_campaign(folder: Path) -> dict:
     from evaluator.offline import replay_bag
     bags = sorted(p for p in (folder / 'bags').glob('*') if (p / 'metadata.yaml').is_file())
-    out = {'evaluations': [], 'curves': []}
+    out: dict[str, list] = {'evaluations': [], 'curves': []}
     curves: dict[str, dict[int, dict[int, float]]] = defaultdict(lambda: defaultdict(dict))
     for bag in bags:
         if bag.name.startswith('evaluation'):

@@ -16,6 +16,8 @@ import threading
 import time
 from typing import Any, Callable, Iterable
 
+import numpy as np
+
 from latent_campaign.graph import Graph
 from latent_campaign.processes import Interrupted
 from latent_campaign.profiles import Profile
@@ -193,7 +195,7 @@ class CampaignTasks:
             raise GoalFailed('reset', r.status, r.message)
         e = g.call(self._client('execute_trajectories'), ExecuteTrajectories.Request(
             num_trajectories=1, num_joints=contracts.NUM_JOINTS, num_steps=contracts.NUM_STEPS,
-            trajectories=trajectory, task_states=to_float64_list(task_state),
+            trajectories=trajectory, task_states=to_float64_list(np.asarray(task_state)),
             as_motion=True), timeout=60.0, resend_after=None)  # a motion plays once
         if e.status != 0:
             raise GoalFailed('motion', e.status, e.message)

@@ -47,9 +47,11 @@ def test_tiny_campaign_killed_mid_stage_resumes_and_reports(tmp_path, node_env):
         return len([p for p in (folder / 'policies').glob('*/*/run.json')
                     if p.parent.parent.name in TINY_MODELS])
 
-    # (Policy jobs start as their model's evaluation ends, so the evaluation stage may still be
-    # running, e.g. one whose job is being retried: the kill needs only a run that is mid-way.)
+    # (Policy jobs start as their model is trained and evaluated, so the models and evaluation
+    # stages may still be running, e.g. an evaluation job being retried: the kill waits for
+    # every model to be trained and for a run that is mid-way.)
     while not (_stage_status(folder).get('policies') == 'running' and
+               _stage_status(folder).get('models') == 'done' and
                [p for p in (folder / 'policies').glob('*/*/log.jsonl')
                 if p.parent.parent.name in TINY_MODELS and not (p.parent / 'run.json').exists()]):
         assert proc.poll() is None, (folder.parent / 'camp.out').read_text()[-3000:]

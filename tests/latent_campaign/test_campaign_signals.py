@@ -208,10 +208,14 @@ def test_one_signal_stops_everything_and_the_rerun_completes(sig, tmp_path, ros_
 def test_trainer_cli_stopped_by_sigint_resumes_from_its_last_checkpoint(demo_dataset,
                                                                           tmp_path):
     from generative_models.training import load_checkpoint
+    # Enough epochs that the run is still going when the SIGINT comes, even when a loaded
+    # machine holds this test back (20 epochs once finished first: exit 0).
+    EPOCHS = 60  # noqa: N806
     models = tmp_path / 'models'
     cmd = [str(executable_path('generative_models', 'train_generative_model')), '--dataset',
            str(demo_dataset), '--model', 'VAE1', '--output', str(models), '--profile', 'quick',
-           '--epochs', '20', '--checkpoint-every', '2', '--threads', '1', '--no-progress']
+           '--epochs', str(EPOCHS), '--checkpoint-every', '2', '--threads', '1',
+           '--no-progress']
     log_csv = models / 'VAE1' / 'training_log.csv'
     env = {k: v for k, v in os.environ.items() if k != '_ROS_WHEELS_BOOTSTRAP_COMPLETE'}
     proc = subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
@@ -225,10 +229,10 @@ def test_trainer_cli_stopped_by_sigint_resumes_from_its_last_checkpoint(demo_dat
     proc.stderr.close()
     before = list(csv.DictReader(open(log_csv)))
     done = load_checkpoint(models / 'VAE1' / 'checkpoint.pt')['epoch']
-    assert done % 2 == 0 and 2 <= done < 20 and len(before) >= done
+    assert done % 2 == 0 and 2 <= done < EPOCHS and len(before) >= done
     rerun = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=900)
     assert rerun.returncode == 0, rerun.stderr[-2000:]
-    assert f'resuming at epoch {done} of 20' in rerun.stderr
+    assert f'resuming at epoch {done} of {EPOCHS}' in rerun.stderr
     after = list(csv.DictReader(open(log_csv)))
-    assert [int(r['epoch']) for r in after] == list(range(1, 21))
+    assert [int(r['epoch']) for r in after] == list(range(1, EPOCHS + 1))
     assert after[:done] == before[:done]  # finished epochs are kept, not trained again

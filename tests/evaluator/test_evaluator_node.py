@@ -48,7 +48,7 @@ def _run(ros_client, client, goal, timeout=240.0, feedback=None, cancel_after=No
     return ros_client.wait_future(handle.get_result_async(), timeout).result
 
 
-def test_scores_equal_core_and_replay(graph, ros_client, tiny_models, demo_dataset):
+def test_scores_equal_core_and_replay(graph, ros_client, tiny_models, demo_dataset, tmp_path):
     from rclpy.qos import QoSProfile, ReliabilityPolicy
 
     from generative_models.registry import load_model
@@ -84,10 +84,30 @@ def test_scores_equal_core_and_replay(graph, ros_client, tiny_models, demo_datas
     online = M.EvaluationResult.from_dict(json.loads(m.result_json))
     assert core.same_numbers(online)
 
-    # Everything needed to recompute is in the published samples.
-    ros_client.spin_until(lambda: False, 0.5)
+    # Everything needed to recompute is in the published samples: one message per record, as
+    # many as the result's record_counts say (the campaign stops its recorder on that count).
+    ros_client.spin_until(lambda: len(samples) >= sum(online.metadata['record_counts'].values()),
+                          10.0)
+    assert len(samples) == sum(online.metadata['record_counts'].values())
     replay = M.recompute_from_samples([msg_to_record(s) for s in samples], online.settings)
     assert replay.same_numbers(online)
+
+    # Replayed from a bag: equal; a bag that lost a record is 'incomplete', never a crash.
+    from rclpy.serialization import serialize_message
+
+    from evaluator.offline import replay_bag
+    from latent_policy_common.bags import SplitBagWriter
+    for name, keep in (('full', samples), ('lost', [s for s in samples
+                                                   if s.kind != 'pr_generated'])):
+        with SplitBagWriter(tmp_path / name) as w:
+            w.add_topic('/e/evaluation_samples', 'latent_policy_msgs/msg/EvaluationSamples')
+            w.add_topic('/e/metrics', 'latent_policy_msgs/msg/ModelMetrics')
+            for i, s in enumerate(keep):
+                w.write('/e/evaluation_samples', i, serialize_message(s))
+            w.write('/e/metrics', len(keep), serialize_message(m))
+        (row,) = replay_bag(tmp_path / name)
+        assert row['status'] == ('ok' if name == 'full' else 'incomplete'), row
+    assert 'pr_generated' in row['reason']
 
 
 @pytest.mark.parametrize('case', ['unknown_model', 'n_too_small', 'no_dataset', 'eps'])

@@ -220,6 +220,7 @@ def test_tiny_campaign_on_a_dask_cluster_survives_a_killed_worker(tmp_path, node
         rep = subprocess.run([str(executable_path('latent_campaign', 'replay_bags')),
                               str(folder), '--json', str(tmp_path / 'replay.json')], env=env,
                              capture_output=True, text=True, timeout=300)
+        assert (tmp_path / 'replay.json').is_file(), rep.stdout[-2000:] + rep.stderr[-4000:]
         replay = json.loads((tmp_path / 'replay.json').read_text())
         assert len(replay['evaluations']) >= 6 and len(replay['curves']) == 6, replay
         assert all(r['status'] == 'ok' for r in replay['evaluations']), replay['evaluations']

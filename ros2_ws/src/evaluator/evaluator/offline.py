@@ -43,7 +43,12 @@ def replay_bag(path, model: str | None = None) -> list[dict]:
             out.append(entry)
             continue
         ref = M.EvaluationResult.from_dict(online[key])
-        res = M.recompute_from_samples(recs, ref.settings)
+        try:
+            res = M.recompute_from_samples(recs, ref.settings)
+        except ValueError as e:  # e.g. a record the recorder never took
+            entry.update(status='incomplete', reason=f'the bag lacks samples: {e}')
+            out.append(entry)
+            continue
         entry.update(online=ref.summary(), offline=res.summary(),
                      identical=bool(res.same_numbers(ref)),
                      status='ok' if res.same_numbers(ref) else 'mismatch')

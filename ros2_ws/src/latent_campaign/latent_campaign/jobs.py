@@ -290,13 +290,17 @@ def evaluation_job(ctx: JobContext, model_id: str, _model=None) -> dict:
         tasks.wait_until_ready(EVALUATE, 120.0)
         bag = record(ctx, tasks, job, EVAL_TOPICS)
         try:
-            tasks.evaluate(model_id, str(ctx.root / 'dataset'), str(ctx.root / 'metrics'),
-                           ctx.profile, on_feedback=lambda f: emit(
-                               ctx, ev='progress', stage='evaluation', key=model_id, n=0,
-                               text=f'{f["stage"]} {f["progress"]:.0%}'))
+            res = tasks.evaluate(model_id, str(ctx.root / 'dataset'), str(ctx.root / 'metrics'),
+                                 ctx.profile, on_feedback=lambda f: emit(
+                                     ctx, ev='progress', stage='evaluation', key=model_id, n=0,
+                                     text=f'{f["stage"]} {f["progress"]:.0%}'))
         except GoalFailed as e:
             raise JobError(f'evaluation of {model_id} failed: {e.message}') from e
-        tasks.stop_recording()
+        # The recorder lags the evaluator on the large sample records (precision/recall's
+        # generated set is one message of MBs): stop it once it holds the metrics and every
+        # record (a bag that lost one could not be replayed).
+        tasks.flush_recorder('metrics', 1, 30.0)
+        tasks.stop_recording('evaluation_samples', res['samples_published'])
     return {'model_id': model_id, 'bag': bag.name, 'seconds': time.monotonic() - t0}
 
 

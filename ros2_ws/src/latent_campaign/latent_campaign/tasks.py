@@ -11,6 +11,7 @@ goals and requests, and answers in plain Python (dicts, floats, :class:`GoalFail
 """
 from __future__ import annotations
 
+import json
 from pathlib import Path
 import threading
 import time
@@ -80,7 +81,9 @@ class CampaignTasks:
         """Score the model ``model_id`` (served by the graph's trajectory_generator) with the
         evaluation settings of ``profile``; the evaluator writes ``<output_dir>/<model>.json``.
         ``on_feedback({'stage', 'progress'})`` as the evaluator reports; returns
-        ``{'result_path'}``.  Raises :class:`GoalFailed` when the evaluator fails."""
+        ``{'result_path', 'samples_published'}`` (the EvaluationSamples messages the evaluator
+        published: one per sample record, the sum of its result's ``record_counts``).  Raises
+        :class:`GoalFailed` when the evaluator fails."""
         from latent_policy_msgs.action import EvaluateModel
         p = profile
         goal = EvaluateModel.Goal(
@@ -95,7 +98,8 @@ class CampaignTasks:
             if on_feedback else None))
         if res.status != EvaluateModel.Result.STATUS_OK:
             raise GoalFailed(EVALUATE, res.status, res.message)
-        return {'result_path': res.result_path}
+        counts = json.loads(res.metrics.result_json)['metadata']['record_counts']
+        return {'result_path': res.result_path, 'samples_published': sum(counts.values())}
 
     def train_policy(self, method: str, model_id: str, seed: int, iterations: int,
                      batch_size: int, reward_target: float, output_dir: str, em_config: str = '',

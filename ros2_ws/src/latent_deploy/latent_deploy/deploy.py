@@ -238,26 +238,132 @@ def parse_args(argv):
     return args
 
 
+def prepare_bundle(args):
+    """(output folder, bundle folder, PolicyBundle): the given bundle, or one exported from the
+    policy run into <output>/bundle; the output folder must be new or empty."""
+    from latent_deploy.bundle import BundleError, PolicyBundle, default_model, export_bundle
+    if args.policy:
+        model_id, _ = default_model(Path(args.policy))
+        name = f'{Path(args.model).name if args.model else model_id}_' \
+               f'{Path(args.policy).resolve().name}'
+    else:
+        name = Path(args.bundle).resolve().name
+    out = Path(args.output or Path('runs') / 'deploy' / name)
+    if out.exists() and any(out.iterdir()):
+        raise BundleError(f'{out} exists and is not empty (deploy never overwrites; choose '
+                          'another --output)')
+    out.mkdir(parents=True, exist_ok=True)
+    bundle_dir = Path(args.bundle) if args.bundle else export_bundle(
+        args.policy, out / 'bundle', args.models_dir, args.model, args.iteration)
+    return out, bundle_dir, PolicyBundle(bundle_dir)
+
+
+def bring_up(g, args, bundle, bundle_dir: Path, out: Path, timeout: float) -> DeployedGraph:
+    """The robot-like graph in ``g``: simulator, generator and policy as managed nodes
+    (configured and activated here) and the bag recorder, subscribed to every topic."""
+    from latent_campaign.tasks import wait_for_recorder
+    managed = {'autostart': False}
+    g.add('yumi_sim', 'yumi_sim_bridge', 'yumi_sim', {
+        **managed, 'execution_mode': args.mode, 'motion_realtime': args.realtime})
+    g.add('trajectory_generator', 'generative_models', 'trajectory_generator', {
+        **managed, 'models_dir': str(bundle.models_dir.resolve()),
+        'model': bundle.model_id})
+    g.add('visuomotor_policy', 'latent_deploy', 'visuomotor_policy', {
+        **managed, 'bundle': str(bundle_dir.resolve()), 'pick_timeout': timeout})
+    g.add('bag_recorder', 'latent_campaign', 'bag_recorder', {
+        'bag_path': str((out / 'bag').resolve()), 'split_seconds': 2.0,
+        'topics': '[' + ','.join(BAG_TOPICS) + ']'})
+    write_json(out / 'graph.json', {'domain_id': g.domain_id, 'namespace': NAMESPACE,
+                                    'nodes': {n: p.pid for n, p in g.procs.items()}})
+    say(f'graph: {", ".join(g.procs)} (ROS_DOMAIN_ID {g.domain_id}, namespace {NAMESPACE})')
+    dg = DeployedGraph(g)
+    dg.wait_ready()
+    for label in ('configure', 'activate'):
+        for n in MANAGED:
+            dg.transition(n, label)
+    wait_for_recorder(g, BAG_TOPICS)
+    return dg
+
+
+def run_trials(dg: DeployedGraph, g, seeds, args, timeout: float, out: Path):
+    """One pick goal per held-out scene seed, each trial's record written as it ends; stops
+    early when a node died.  Returns (records, motions of the video trials, seconds)."""
+    records: list[dict] = []
+    motions: dict[int, np.ndarray] = {}
+    t_trials = time.perf_counter()
+    for i, s in enumerate(seeds):
+        dg.take_motion()
+        res = dg.pick(int(s), args.sample, int(s) ^ 0x5EED, timeout)
+        rec = trial_record(i, int(s), res, f'no result from visuomotor_policy within '
+                           f'{timeout + 15:.0f} s')
+        if i < args.video_trials and res is not None and res.status == 0:
+            motions[i] = motion_of(dg.take_motion(), res.trajectory)
+        records.append(rec)
+        write_json(out / 'trials' / f'{i:04d}.json', rec)
+        if rec['status'] == 0:
+            lat = rec['latency_s']
+            say(f'trial {i + 1}/{len(seeds)} seed {s}: reward {rec["reward"]:.4f} '
+                f'{"success" if rec["success"] else "miss"} (image->trajectory '
+                f'{lat["sent"] * 1e3:.1f} ms, execute {lat["execute"] * 1e3:.1f} ms)')
+            continue
+        say(f'trial {i + 1}/{len(seeds)} seed {s}: LOST ({rec["status_name"]}: '
+            f'{rec["message"]})')
+        dead = [n for n, p in g.procs.items() if not p.alive()]
+        if dead:
+            exits = ', '.join(f'{n} (exit {g.procs[n].proc.returncode})' for n in dead)
+            say(f'node(s) {exits} exited; the remaining {len(seeds) - i - 1} trials are '
+                'not run')
+            break
+    return records, motions, time.perf_counter() - t_trials
+
+
+def compare_in_process(summary: dict, bundle, seeds, records: list[dict], mode: str) -> None:
+    """summary['in_process']: the same seeds evaluated in this process (EMTrainer.evaluate per
+    scene and batched) against the deployed rewards."""
+    evals = in_process_evaluation(bundle, seeds[:len(records)], mode)
+    done = [r for r in records if r['status'] == 0]
+    dep = np.array([r['reward'] for r in done])
+    summary['in_process'] = {}
+    for name, (rewards, secs) in evals.items():
+        ref = rewards[[r['index'] for r in done]]
+        summary['in_process'][name] = {
+            'mean_reward': float(ref.mean()) if len(done) else float('nan'),
+            'rewards': rewards.tolist(),
+            'max_abs_reward_difference': float(np.max(np.abs(dep - ref))) if len(done)
+            else float('nan'),
+            'identical': bool(len(done) and np.array_equal(dep, ref)),
+            'trials_per_s': len(rewards) / secs}
+    ps, bt = summary['in_process']['per_scene'], summary['in_process']['batched']
+    say(f'in-process evaluation (EMTrainer.evaluate) on the same seeds: mean reward '
+        f'{ps["mean_reward"]:.4f}; deployed rewards '
+        f'{"identical to" if ps["identical"] else "DIFFER from"} the per-scene evaluation '
+        f'(max |diff| {ps["max_abs_reward_difference"]:.3g}); batched evaluation max |diff| '
+        f'{bt["max_abs_reward_difference"]:.3g} (float32 batch rounding)')
+    say(f'throughput: deployed graph {summary["deployed_trials_per_s"]:.2f} trials/s; '
+        f'in-process {ps["trials_per_s"]:.1f} trials/s per scene, {bt["trials_per_s"]:.1f} '
+        'batched')
+
+
+def say_summary(summary: dict, out: Path) -> None:
+    lo, hi = summary['success_rate_wilson95']
+    mlo, mhi = summary['mean_reward_wilson95']
+    if summary['completed']:
+        say(f'success rate {summary["success_rate"]:.3f} [{lo:.3f}, {hi:.3f}], mean reward '
+            f'{summary["mean_reward"]:.4f} [{mlo:.4f}, {mhi:.4f}] (Wilson 95%) over '
+            f'{summary["completed"]} completed trials; {summary["lost"]} lost')
+    else:
+        say(f'no trial completed; {summary["lost"]} lost')
+    say(f'wrote {out}: summary.json, trials/, bag/, {", ".join(summary["files"]) or "no video"}')
+    print(json.dumps({k: summary[k] for k in ('completed', 'lost', 'success_rate',
+                                              'mean_reward')}))
+
+
 def main(argv=None) -> int:
     args = parse_args(argv)
-    from latent_deploy.bundle import BundleError, PolicyBundle, default_model, export_bundle
     from latent_deploy.trials import summarize_trials
     t_start = time.monotonic()
     try:
-        if args.policy:
-            model_id, _ = default_model(Path(args.policy))
-            name = f'{Path(args.model).name if args.model else model_id}_' \
-                   f'{Path(args.policy).resolve().name}'
-        else:
-            name = Path(args.bundle).resolve().name
-        out = Path(args.output or Path('runs') / 'deploy' / name)
-        if out.exists() and any(out.iterdir()):
-            raise BundleError(f'{out} exists and is not empty (deploy never overwrites; choose '
-                              'another --output)')
-        out.mkdir(parents=True, exist_ok=True)
-        bundle_dir = Path(args.bundle) if args.bundle else export_bundle(
-            args.policy, out / 'bundle', args.models_dir, args.model, args.iteration)
-        bundle = PolicyBundle(bundle_dir)
+        out, bundle_dir, bundle = prepare_bundle(args)
     except (ValueError, FileNotFoundError) as e:
         print(f'deploy: {e}', file=sys.stderr)
         return 2
@@ -276,58 +382,14 @@ def main(argv=None) -> int:
         domain = claim.domain_id
 
     from latent_campaign.graph import Graph
-    from latent_campaign.tasks import catch_up_recorder, wait_for_recorder
+    from latent_campaign.tasks import catch_up_recorder
     g = Graph(NAMESPACE, domain, out / 'logs')
     records: list[dict] = []
     motions: dict[int, np.ndarray] = {}
     summary: dict = {}
     try:
-        managed = {'autostart': False}
-        g.add('yumi_sim', 'yumi_sim_bridge', 'yumi_sim', {
-            **managed, 'execution_mode': args.mode, 'motion_realtime': args.realtime})
-        g.add('trajectory_generator', 'generative_models', 'trajectory_generator', {
-            **managed, 'models_dir': str(bundle.models_dir.resolve()),
-            'model': bundle.model_id})
-        g.add('visuomotor_policy', 'latent_deploy', 'visuomotor_policy', {
-            **managed, 'bundle': str(bundle_dir.resolve()), 'pick_timeout': timeout})
-        g.add('bag_recorder', 'latent_campaign', 'bag_recorder', {
-            'bag_path': str((out / 'bag').resolve()), 'split_seconds': 2.0,
-            'topics': '[' + ','.join(BAG_TOPICS) + ']'})
-        write_json(out / 'graph.json', {'domain_id': domain, 'namespace': NAMESPACE,
-                                        'nodes': {n: p.pid for n, p in g.procs.items()}})
-        say(f'graph: {", ".join(g.procs)} (ROS_DOMAIN_ID {domain}, namespace {NAMESPACE})')
-        dg = DeployedGraph(g)
-        dg.wait_ready()
-        for label in ('configure', 'activate'):
-            for n in MANAGED:
-                dg.transition(n, label)
-        wait_for_recorder(g, BAG_TOPICS)
-
-        t_trials = time.perf_counter()
-        for i, s in enumerate(seeds):
-            dg.take_motion()
-            res = dg.pick(int(s), args.sample, int(s) ^ 0x5EED, timeout)
-            rec = trial_record(i, int(s), res, f'no result from visuomotor_policy within '
-                               f'{timeout + 15:.0f} s')
-            if i < args.video_trials and res is not None and res.status == 0:
-                motions[i] = motion_of(dg.take_motion(), res.trajectory)
-            records.append(rec)
-            write_json(out / 'trials' / f'{i:04d}.json', rec)
-            if rec['status'] == 0:
-                lat = rec['latency_s']
-                say(f'trial {i + 1}/{len(seeds)} seed {s}: reward {rec["reward"]:.4f} '
-                    f'{"success" if rec["success"] else "miss"} (image->trajectory '
-                    f'{lat["sent"] * 1e3:.1f} ms, execute {lat["execute"] * 1e3:.1f} ms)')
-                continue
-            say(f'trial {i + 1}/{len(seeds)} seed {s}: LOST ({rec["status_name"]}: '
-                f'{rec["message"]})')
-            dead = [n for n, p in g.procs.items() if not p.alive()]
-            if dead:
-                exits = ', '.join(f'{n} (exit {g.procs[n].proc.returncode})' for n in dead)
-                say(f'node(s) {exits} exited; the remaining {len(seeds) - i - 1} trials are '
-                    'not run')
-                break
-        trials_s = time.perf_counter() - t_trials
+        dg = bring_up(g, args, bundle, bundle_dir, out, timeout)
+        records, motions, trials_s = run_trials(dg, g, seeds, args, timeout, out)
         summary = summarize_trials(records)
         summary.update(planned_trials=len(seeds), seed=seed, mode=args.mode,
                        sampled=args.sample, realtime=args.realtime,
@@ -348,45 +410,13 @@ def main(argv=None) -> int:
     finally:
         g.close()
     if args.mode == 'kinematic' and not args.sample and not args.no_compare and records:
-        evals = in_process_evaluation(bundle, seeds[:len(records)], args.mode)
-        done = [r for r in records if r['status'] == 0]
-        dep = np.array([r['reward'] for r in done])
-        summary['in_process'] = {}
-        for name, (rewards, secs) in evals.items():
-            ref = rewards[[r['index'] for r in done]]
-            summary['in_process'][name] = {
-                'mean_reward': float(ref.mean()) if len(done) else float('nan'),
-                'rewards': rewards.tolist(),
-                'max_abs_reward_difference': float(np.max(np.abs(dep - ref))) if len(done)
-                else float('nan'),
-                'identical': bool(len(done) and np.array_equal(dep, ref)),
-                'trials_per_s': len(rewards) / secs}
-        ps, bt = summary['in_process']['per_scene'], summary['in_process']['batched']
-        say(f'in-process evaluation (EMTrainer.evaluate) on the same seeds: mean reward '
-            f'{ps["mean_reward"]:.4f}; deployed rewards '
-            f'{"identical to" if ps["identical"] else "DIFFER from"} the per-scene evaluation '
-            f'(max |diff| {ps["max_abs_reward_difference"]:.3g}); batched evaluation max |diff| '
-            f'{bt["max_abs_reward_difference"]:.3g} (float32 batch rounding)')
-        say(f'throughput: deployed graph {summary["deployed_trials_per_s"]:.2f} trials/s; '
-            f'in-process {ps["trials_per_s"]:.1f} trials/s per scene, {bt["trials_per_s"]:.1f} '
-            'batched')
+        compare_in_process(summary, bundle, seeds, records, args.mode)
     videos = [r for r in records if r['index'] in motions]
     summary['files'] = render_video(out, videos, motions, spec) if videos else []
     summary['wall_s'] = time.monotonic() - t_start
     write_json(out / 'summary.json', summary)
-    lo, hi = summary['success_rate_wilson95']
-    mlo, mhi = summary['mean_reward_wilson95']
-    if summary['completed']:
-        say(f'success rate {summary["success_rate"]:.3f} [{lo:.3f}, {hi:.3f}], mean reward '
-            f'{summary["mean_reward"]:.4f} [{mlo:.4f}, {mhi:.4f}] (Wilson 95%) over '
-            f'{summary["completed"]} completed trials; {summary["lost"]} lost')
-    else:
-        say(f'no trial completed; {summary["lost"]} lost')
-    say(f'wrote {out}: summary.json, trials/, bag/, {", ".join(summary["files"]) or "no video"}')
-    print(json.dumps({k: summary[k] for k in ('completed', 'lost', 'success_rate',
-                                              'mean_reward')}))
+    say_summary(summary, out)
     return 1 if summary['lost'] or summary['completed'] < len(seeds) else 0
-
 
 if __name__ == '__main__':
     sys.exit(main())

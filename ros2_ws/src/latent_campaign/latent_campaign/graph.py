@@ -12,6 +12,7 @@ import threading
 import time
 
 from latent_campaign.processes import STOP, NodeProcess
+from latent_policy_common.node_runtime import RESEND_AFTER_S, call_service
 
 log = logging.getLogger(__name__)
 
@@ -99,10 +100,10 @@ class Graph:
         raise TimeoutError(f'action server {client.action_name} did not appear within '
                            f'{timeout:.0f} s')
 
-    def call(self, client, request, timeout: float = 120.0, resend_after: float | None = 10.0):
+    def call(self, client, request, timeout: float = 120.0,
+             resend_after: float | None = RESEND_AFTER_S):
         """The response to ``request`` (``node_runtime.call_service``: the request is re-sent
         when unanswered after ``resend_after`` s; None for one that must go out once)."""
-        from latent_policy_common.node_runtime import call_service
         return call_service(client, request, timeout, resend_after, log=log)
 
     def run_action(self, client, goal, feedback=None, timeout: float = 3600.0):

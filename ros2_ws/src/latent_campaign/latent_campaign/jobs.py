@@ -299,8 +299,7 @@ def evaluation_job(ctx: JobContext, model_id: str, _model=None) -> dict:
         # The recorder lags the evaluator on the large sample records (precision/recall's
         # generated set is one message of MBs): stop it once it holds the metrics and every
         # record (a bag that lost one could not be replayed).
-        tasks.flush_recorder('metrics', 1, 30.0)
-        tasks.stop_recording('evaluation_samples', res['samples_published'])
+        tasks.stop_recording({'metrics': 1, 'evaluation_samples': res['samples_published']})
     return {'model_id': model_id, 'bag': bag.name, 'seconds': time.monotonic() - t0}
 
 
@@ -345,7 +344,7 @@ def policy_job(ctx: JobContext, stage: str, model_id: str, method: str, seed: in
                                       'episodes', 'episodes_to_target')},
                'reward_target': p.reward_target}
         write_json(out / 'run.json', run)
-        tasks.stop_recording('episodes', res['episodes_seen'])
+        tasks.stop_recording({'episodes': res['episodes_seen']})
     with lock:
         return {'key': key, 'run': run, 'best': dict(best), 'bag': bag.name}
 

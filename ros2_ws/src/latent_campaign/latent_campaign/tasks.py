@@ -15,7 +15,7 @@ import json
 from pathlib import Path
 import threading
 import time
-from typing import Any, Callable, Iterable
+from typing import Any, Callable, Iterable, Mapping
 
 import numpy as np
 
@@ -222,29 +222,26 @@ class CampaignTasks:
         ``topic`` (see :func:`catch_up_recorder`)."""
         catch_up_recorder(self.graph, topic, count, timeout)
 
-    def stop_recording(self, topic: str = '', count: int = 0, timeout: float = 30.0) -> None:
-        """Stop the recorder once it holds ``count`` messages of ``topic`` (what this client
-        saw published): a recorder busy writing camera images lags its publishers, and a
-        SIGINT would drop what it has not taken yet.  Without ``topic``: after 0.5 s."""
+    def stop_recording(self, counts: Mapping[str, int] | None = None,
+                       timeout: float = 30.0) -> None:
+        """Stop the recorder once it holds ``counts[topic]`` messages of each topic (what this
+        client saw published): a recorder busy writing camera images or large sample records
+        lags its publishers, and a SIGINT would drop what it has not taken yet.  Without
+        ``counts``: after 0.5 s."""
         from std_srvs.srv import Trigger
         g = self.graph
         time.sleep(0.5)
-        if topic:
-            name = g.node.resolve_topic_name(topic)
+        if counts:
             client = g.node.create_client(Trigger, 'bag_recorder/flush')
             try:
                 g.wait_for_service(client, 30.0)
                 end = time.monotonic() + timeout
-                while time.monotonic() < end:
-                    msg = g.call(client, Trigger.Request(), timeout=30.0).message
-                    if _recorded(msg, name) >= count:
-                        break
-                    time.sleep(0.2)
+                for topic, count in counts.items():
+                    _wait_recorded(g, client, topic, count, end)
             finally:
                 g.node.destroy_client(client)
         g.stop('bag_recorder')
         self._recording = False
-
 
 def wait_for_recorder(g: Graph, topics: Iterable[str], timeout: float = 60.0) -> None:
     """Until the graph's ``bag_recorder`` subscribes to every one of ``topics`` that has a
@@ -268,21 +265,27 @@ def catch_up_recorder(g: Graph, topic: str, count: int, timeout: float) -> None:
     ``topic`` the caller saw, before the graph's SIGINT (no stop checks: the stop is under
     way; a recorder that does not answer is given up on quietly)."""
     from std_srvs.srv import Trigger
-    name = g.node.resolve_topic_name(topic)
     client = g.node.create_client(Trigger, 'bag_recorder/flush')
     end = time.monotonic() + timeout
     try:
-        if not client.wait_for_service(timeout_sec=timeout):
-            return
-        while time.monotonic() < end:
-            msg = g.call(client, Trigger.Request(), timeout=max(0.5, end - time.monotonic()))
-            if _recorded(msg.message, name) >= count:
-                return
-            time.sleep(0.2)
+        if client.wait_for_service(timeout_sec=timeout):
+            _wait_recorded(g, client, topic, count, end)
     except (TimeoutError, RuntimeError):
         pass
     finally:
         g.node.destroy_client(client)
+
+
+def _wait_recorded(g: Graph, client, topic: str, count: int, end: float) -> None:
+    """Ask the recorder (its flush service, ``client``) until it holds ``count`` messages of
+    ``topic`` or the monotonic time ``end`` passes."""
+    from std_srvs.srv import Trigger
+    name = g.node.resolve_topic_name(topic)
+    while time.monotonic() < end:
+        msg = g.call(client, Trigger.Request(), timeout=max(0.5, end - time.monotonic()))
+        if _recorded(msg.message, name) >= count:
+            return
+        time.sleep(0.2)
 
 
 def _recorded(flush_message: str, topic: str) -> int:

@@ -17,7 +17,7 @@ COPY ros2_ws/src ros2_ws/src
 RUN apt-get update \
  && rosdep update --rosdistro jazzy \
  && rosdep install --from-paths ros2_ws/src --ignore-src -y --rosdistro jazzy \
-      --skip-keys "python3-torch" \
+      --skip-keys "python3-torch python3-numba" \
  && apt-get install -y --no-install-recommends python3-pip \
  && rm -rf /var/lib/apt/lists/*
 

@@ -108,3 +108,47 @@ def test_compose_dask_cluster():
     assert camp[camp.index('--output') + 1].startswith('/opt/latent_policy/runs/')
     docker = pins(ROOT / 'docker' / 'requirements-docker.txt')
     assert {'dask', 'distributed'} <= set(docker)
+
+
+# Third-party modules the packages import: (rosdep key, pip name in the image's pins or None).
+_THIRD_PARTY = {
+    'numpy': ('python3-numpy', None), 'scipy': ('python3-scipy', None),
+    'sklearn': ('python3-sklearn', 'scikit-learn'), 'yaml': ('python3-yaml', None),
+    'matplotlib': ('python3-matplotlib', None), 'tqdm': ('python3-tqdm', 'tqdm'),
+    'cv2': ('python3-opencv', 'opencv-python-headless'), 'torch': ('python3-torch', 'torch'),
+    'numba': ('python3-numba', 'numba'), 'pybullet': (None, 'pybullet'),
+    'pybullet_utils': (None, 'pybullet'), 'rtbdata': (None, 'rtb-data'),
+    'rosbags': (None, 'rosbags'), 'distributed': (None, 'distributed'),
+}
+
+
+def _imported_modules(pkg: Path) -> set[str]:
+    mods: set[str] = set()
+    for f in (pkg / pkg.name).rglob('*.py'):
+        for node in ast.walk(ast.parse(f.read_text())):
+            if isinstance(node, ast.Import):
+                mods |= {a.name.split('.')[0] for a in node.names}
+            elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
+                mods.add(node.module.split('.')[0])
+    return mods - set(__import__('sys').stdlib_module_names) - {'__future__', 'setuptools',
+                                                                  pkg.name}
+
+
+def test_every_imported_package_is_declared_for_the_image():
+    # The image installs what rosdep finds in the package.xml files plus the pip pins: a module
+    # a package imports must come from one of them (ROS and workspace packages: package.xml).
+    docker = pins(ROOT / 'docker' / 'requirements-docker.txt')
+    skipped = ' '.join(re.findall(r'--skip-keys "([^"]+)"',
+                                  (ROOT / 'docker' / 'Dockerfile').read_text())).split()
+    for pkg in sorted(p for p in SRC.iterdir() if (p / 'package.xml').is_file()):
+        declared = set(re.findall(r'<(?:exec_|build_)?depend>([^<]+)<',
+                                  (pkg / 'package.xml').read_text()))
+        for mod in sorted(_imported_modules(pkg)):
+            if mod not in _THIRD_PARTY:  # a ROS or workspace package
+                assert mod in declared, f'{pkg.name} imports {mod}: no <exec_depend> for it'
+                continue
+            key, pip = _THIRD_PARTY[mod]
+            from_rosdep = key in declared and key not in skipped
+            assert from_rosdep or pip in docker, (
+                f'{pkg.name} imports {mod}: declare <exec_depend>{key}</exec_depend> or pin '
+                f'{pip} in docker/requirements-docker.txt')

@@ -123,13 +123,16 @@ def test_status_flags_match_exhaustive_check(kin):
 
 
 def test_threads_and_chunks_do_not_change_results(kin):
-    traj = _random_velocities(1500, 0.1, 5)
+    traj = _random_velocities(2 * kinematics._BLOCK + 700, 0.1, 5)  # three thread-pool blocks
     a = kinematics.execute_kinematic(kin, traj, threads=1)
     b = kinematics.execute_kinematic(kin, traj, threads=2)
     np.testing.assert_array_equal(a.end_states, b.end_states)
     np.testing.assert_array_equal(a.item_status, b.item_status)
-    c = kinematics.execute_kinematic(kin, traj[700:701])
-    np.testing.assert_array_equal(c.end_states[0], a.end_states[700])
+    assert len(np.unique(a.item_status)) > 1
+    for i in (700, kinematics._BLOCK + 3, 2 * kinematics._BLOCK + 699):
+        c = kinematics.execute_kinematic(kin, traj[i:i + 1])
+        np.testing.assert_array_equal(c.end_states[0], a.end_states[i])
+        np.testing.assert_array_equal(c.item_status[0], a.item_status[i])
 
 
 def test_joint_path_is_the_executed_path(kin):
@@ -167,26 +170,45 @@ def test_ik_reaches_grasp_poses(kin):
 
 @pytest.mark.parametrize('value', [np.nan, np.inf, -np.inf])
 def test_non_finite_value_anywhere_in_a_batch_raises(kin, value):
-    traj = _random_velocities(700, 0.05, 8)
-    traj[650, 3, 40] = value  # in the second chunk, mid-trajectory
-    with pytest.raises(ValueError, match='NaN or inf'):
+    traj = _random_velocities(kinematics._BLOCK + 700, 0.05, 8)
+    traj[kinematics._BLOCK + 650, 3, 40] = value  # in the second block, mid-trajectory
+    with pytest.raises(ValueError, match=rf'NaN or inf \(trajectory {kinematics._BLOCK + 650}\)'):
         kinematics.execute_kinematic(kin, traj, threads=2)
 
 
-def test_float32_heights_are_within_the_tolerance_of_float64(kin):
-    # _below_table_at decides by float32 FK unless within _F32_HEIGHT_TOL of the table: the
-    # float32 error must stay well inside that tolerance over (and beyond) the joint range.
+def test_compiled_heights_are_within_the_tolerance_of_numpy(kin):
+    # the compiled table check decides by its own float64 FK (libm cos/sin) unless within
+    # _HEIGHT_TOL of the table: its error against numpy's float64 heights must stay far inside
+    # that tolerance over (and beyond) the joint range.
     rng = np.random.default_rng(9)
     span = contracts.JOINT_UPPER - contracts.JOINT_LOWER
     qs = rng.uniform(contracts.JOINT_LOWER - 0.1 * span, contracts.JOINT_UPPER + 0.1 * span,
-                     (200_000, 7))
+                     (20_000, 7))
     exact = kin.tcp_height(qs)
-    fast = kin.tcp_height(qs.astype(np.float32)).astype(np.float64)
-    assert np.abs(fast - exact).max() < kinematics._F32_HEIGHT_TOL / 10
-    # the lean float32 chain of the table check (tiny link entries dropped, signed relabelling)
-    lean = kin.tcp_height_fast([qs[:, j].astype(np.float32) for j in range(6)])
-    assert lean.dtype == np.float32
-    assert np.abs(lean.astype(np.float64) - exact).max() < kinematics._F32_HEIGHT_TOL / 10
+    compiled = np.array([kinematics._height(qs, i, kin._height_chain) for i in range(len(qs))])
+    assert np.abs(compiled - exact).max() < kinematics._HEIGHT_TOL / 1000
+    # the float32 first pass (_classify) against the float32 tolerance
+    q32, chain32 = qs.astype(np.float32), kin._height_chain.astype(np.float32)
+    fast = np.array([kinematics._height(q32, i, chain32) for i in range(len(qs))])
+    err = np.abs(fast - exact).max()
+    assert 1e-9 < err < kinematics._F32_HEIGHT_TOL / 10  # float32 arithmetic, well inside
+
+
+def test_tcp_moves_at_most_the_travel_bound(kin):
+    # The certificate of _below_table: moving joint j by dq moves the TCP by at most
+    # reach_j |dq| (reach from the link offsets), so a path's TCP displacement is bounded by its
+    # travel sum_t sum_j reach_j |dq_t,j|; checked on large random steps, where the bound is
+    # closest to tight for single-joint moves.
+    rng = np.random.default_rng(31)
+    span = contracts.JOINT_UPPER - contracts.JOINT_LOWER
+    q = rng.uniform(contracts.JOINT_LOWER, contracts.JOINT_UPPER, (20_000, 7))
+    dq = rng.normal(0.0, 0.3, q.shape) * (rng.random(q.shape) < 0.4)
+    dq[:5000] = 0.0
+    dq[np.arange(5000), rng.integers(0, 7, 5000)] = rng.uniform(-1, 1, 5000) * span.max()
+    moved = np.linalg.norm(kin.fk(q + dq)[:, :, 3] - kin.fk(q)[:, :, 3], axis=1)
+    bound = np.abs(dq) @ kin.reach
+    assert np.all(moved <= bound + 1e-12)
+    assert np.max(moved[:5000] / np.maximum(bound[:5000], 1e-12)) > 0.9  # not a vacuous bound
 
 
 def _reference_execution(kin, traj, table_z=contracts.TABLE_TOP_Z):
@@ -220,14 +242,15 @@ def test_mixed_batch_equals_reference_loop(kin):
     np.testing.assert_allclose(res.end_states, kin.end_states(q), rtol=0, atol=1e-12)
 
 
-def test_table_check_is_exact_at_the_float32_tolerance(kin):
-    # table heights placed on (and within float32 error of) heights the paths actually reach:
-    # the float64 fallback of _below_table_at decides these, as the exhaustive check does
+def test_table_check_is_exact_at_the_height_tolerance(kin):
+    # table heights placed on, within and just outside _HEIGHT_TOL of heights the paths actually
+    # reach: numpy's float64 height decides those within it, as the exhaustive check does
     traj = _random_velocities(400, 0.1, 15)
     heights = kin.tcp_height(kinematics.joint_paths(traj))  # (400, 80)
     lowest = heights.min(axis=1)
     for table_z in (np.median(lowest), np.quantile(lowest, 0.3)):
-        for offset in (0.0, 1e-12, -1e-12, 3e-7, -3e-7):
+        # float64 decides within _F32_HEIGHT_TOL of the table, numpy within _HEIGHT_TOL
+        for offset in (0.0, 1e-12, -1e-12, 2e-9, -2e-9, 3e-7, -3e-7, 5e-5, -5e-5, 2e-4, -2e-4):
             z = float(table_z + offset)
             res = kinematics.execute_kinematic(kin, traj, table_z=z)
             expected = (heights < z).any(axis=1)
@@ -235,17 +258,34 @@ def test_table_check_is_exact_at_the_float32_tolerance(kin):
             np.testing.assert_array_equal(res.item_status & 2 > 0, expected)
 
 
+def test_travelled_joint_angles_are_the_sums_of_the_steps():
+    # The certificate's other half: how far each joint can have turned from q_0 to q_k, over
+    # velocities across ten orders of magnitude, zeros and float32 extremes (the rounding of
+    # these float64 sums is what _below_table's inflation covers: < 1e-12 relative here).
+    rng = np.random.default_rng(31)
+    traj = _random_velocities(60, 0.5, 32) * np.float32(10.0) ** rng.integers(
+        -6, 4, (60, 1, 1)).astype(np.float32)
+    traj[:5] = 0.0
+    traj[5:10] = np.float32(3e4) * np.sign(traj[5:10])
+    moved = np.empty((contracts.NUM_STEPS + 1, 7))
+    for b in range(60):
+        kinematics._travelled(traj, b, contracts.DT, moved)
+        steps = np.abs(traj[b].T.astype(np.float64) * contracts.DT)  # (79, 7)
+        exact = np.r_[np.zeros((1, 7)), np.cumsum(steps, axis=0)]
+        np.testing.assert_allclose(moved, exact, rtol=1e-12, atol=0)
+
+
 def test_dips_below_the_table_between_checkpoints_are_found(kin):
     # Adversarial paths for the certificate of _below_table: zig-zag velocities (sign flips every
-    # step) make the TCP height oscillate, so the lowest point lies strictly between the
-    # checkpoints q_L (L in _SEGMENTS); table heights put between that lowest point and the
-    # lowest checkpoint, and on the lowest point itself (strict <: not below).
+    # step) make the TCP height oscillate, so the lowest point lies strictly between points of
+    # a coarse grid (every 4th step); table heights put between that lowest point and the lowest
+    # grid point, and on the lowest point itself (strict <: not below).
     rng = np.random.default_rng(21)
     zig = np.where(np.arange(contracts.NUM_STEPS) % 2, 1.0, -1.0).astype(np.float32)
     traj = _random_velocities(600, 0.05, 22) + rng.uniform(0.2, 1.5, (600, 7, 1)).astype(
         np.float32) * zig
     heights = kin.tcp_height(kinematics.joint_paths(traj))  # (600, 80): q_0..q_79
-    ck = heights[:, kinematics._SEGMENTS].min(axis=1)
+    ck = heights[:, np.r_[0:80:4, 79]].min(axis=1)
     low = heights.min(axis=1)
     between = low < ck
     assert between.sum() > 100
@@ -258,21 +298,3 @@ def test_dips_below_the_table_between_checkpoints_are_found(kin):
         np.testing.assert_array_equal(res.item_status & 2 > 0, expected)
 
 
-def test_float32_segment_weights_bound_the_float64_travel(kin):
-    # The certificate's weights W (float32 |qdot| @ reach DT, inflated by _WEIGHT_REL) must be at
-    # least the float64 travel bound sum_t sum_j reach_j |qdot_t,j DT| of every segment, and only
-    # just: velocities over ten orders of magnitude, zeros and the float32 extremes of a range.
-    rng = np.random.default_rng(31)
-    traj = _random_velocities(700, 0.5, 32) * np.float32(10.0) ** rng.integers(
-        -6, 4, (700, 1, 1)).astype(np.float32)
-    traj[:50] = 0.0
-    traj[50:60] = np.float32(3e4) * np.sign(traj[50:60])
-    q0 = np.asarray(contracts.HOME_POSE, dtype=np.float64)
-    buf = np.empty((contracts.NUM_STEPS, 7, 700))
-    weights = np.empty((kinematics._SEGMENTS.size - 1, 700))
-    kinematics._integrate_chunk(traj, q0, buf, weights, kin.reach)
-    step = np.einsum('bjt,j->tb', np.abs(traj.astype(np.float64)) * contracts.DT, kin.reach)
-    exact = np.stack([step[lo:hi].sum(axis=0) for lo, hi in
-                      zip(kinematics._SEGMENTS[:-1], kinematics._SEGMENTS[1:])])
-    assert np.all(weights >= exact)
-    np.testing.assert_array_less(weights, exact * (1 + 2 * kinematics._WEIGHT_REL) + 1e-300)

@@ -10,6 +10,8 @@
   <exec_depend>rclpy</exec_depend>
   <exec_depend>latent_policy_msgs</exec_depend>
   <exec_depend>latent_policy_common</exec_depend>
+  <exec_depend>generative_models</exec_depend>
+  <exec_depend>yumi_sim_bridge</exec_depend>
   <exec_depend>sensor_msgs</exec_depend>
   <exec_depend>geometry_msgs</exec_depend>
   <exec_depend>std_msgs</exec_depend>

@@ -23,8 +23,10 @@ from __future__ import annotations
 
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
+import math
 import threading
 
+from numba import njit
 import numpy as np
 
 from latent_policy_common import contracts
@@ -33,26 +35,21 @@ from yumi_sim_bridge.urdf_model import ArmChain
 NUM_PATH_POINTS = contracts.NUM_STEPS + 1  # q_0 (home) .. q_79
 STATUS_JOINT_LIMIT = 1  # item_status bit: a joint was clipped to its position limit
 STATUS_BELOW_TABLE = 2  # item_status bit: the TCP went below the table top at some q_t
-_CHUNK = 512  # trajectories per chunk: keeps the working set in cache
-_BLOCK = 8 * _CHUNK  # trajectories per thread-pool task (FK of their q_79 in one go)
-_CERTIFY_EVERY = 4  # steps between TCP-height evaluations of the table check
-# Checkpoints q_L of the table check (L = 0, 4, .., 76, 79) and the steps strictly inside each
-# segment between consecutive ones (0 pads segments with fewer steps).
-_SEGMENTS = np.unique(np.r_[np.arange(0, NUM_PATH_POINTS, _CERTIFY_EVERY), contracts.NUM_STEPS])
-_INTERIOR = np.array([[t if t < hi else 0 for t in range(lo + 1, lo + _CERTIFY_EVERY)]
-                      for lo, hi in zip(_SEGMENTS[:-1], _SEGMENTS[1:])])
-_WEIGHT_REL = 1e-5  # relative inflation of the float32 segment weights (their error <= ~1e-6)
-_F32_HEIGHT_TOL = 1e-4  # m: bound on |float32 - float64 TCP height| (tested with a margin)
+_BLOCK = 4096  # trajectories per thread-pool task (FK of their q_79 in one numpy call)
+_HEIGHT_TOL = 1e-9  # m: bound on |compiled - numpy float64 TCP height| (tested: < 1e-12)
+_F32_HEIGHT_TOL = 1e-4  # m: bound on |compiled float32 - float64 TCP height| (tested: < 1e-5)
+_ABOVE, _BELOW, _UNSURE = 0, 1, 2  # outcomes of _classify
+_NS, _NJ = contracts.NUM_STEPS, contracts.NUM_JOINTS  # compile-time constants of the loops
 _FLIP = np.diag([-1.0, 1.0, -1.0])  # Ry(pi): TCP frame <-> grasp frame
 
 
 def _cos_sin(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """cos and sin of an array (numpy; the one place FK takes its trigonometry from).
 
-    numpy's float64 cos/sin are scalar libm here (~9-14 ns per value) and dominate FK; its
-    float32 ones are SIMD (~1 ns), which the table check uses (_below_table_at).  torch's
+    numpy's float64 cos/sin are scalar libm here (~9-14 ns per value) and dominate FK.  torch's
     vectorised kernels are ~10x faster in isolation, but showed intermittent 100x stalls inside
-    execute_kinematic on this 2-core machine, so they are not used (README, Execution).
+    execute_kinematic on this 2-core machine, so they are not used (README, Execution).  The
+    compiled table check (_height) calls libm's cos/sin itself.
     """
     return np.cos(x), np.sin(x)
 
@@ -138,23 +135,6 @@ def _times_constant(row: list, terms: list[list[tuple[int, float]]]) -> list:
     return out
 
 
-_TINY = 1e-9  # link-matrix entries below this are rounding of cos(pi/2) (tcp_height_fast)
-
-
-def _lean_terms(m: np.ndarray) -> list:
-    """Columns 0-2 of a constant affine matrix as ('perm', (row, sign)) after dropping entries
-    below _TINY (each must then be a single +-1), column 3 as ('sum', [(row, factor), ..])."""
-    out = []
-    for k in range(3):
-        nz = [(i, float(m[i, k])) for i in range(3) if abs(m[i, k]) >= _TINY]
-        if len(nz) != 1 or abs(abs(nz[0][1]) - 1.0) > _TINY:
-            raise ValueError('link rotations must be signed permutations up to rounding')
-        out.append(('perm', (nz[0][0], 1.0 if nz[0][1] > 0 else -1.0)))
-    terms = [(i, float(m[i, 3])) for i in (3, 0, 1, 2) if abs(m[i, 3]) >= _TINY]
-    out.append(('sum', terms))
-    return out
-
-
 class ArmKinematics:
     """Forward/inverse kinematics of the right arm described by an :class:`ArmChain`."""
 
@@ -181,12 +161,12 @@ class ArmKinematics:
         # dropped and factors of +-1 applied as sign only: bit-identical to the dense sums
         # ((a m0k + b m1k) + c m2k) + d m3k, at a third of the operations (_sparse_terms).
         self._link_terms = [_sparse_terms(m) for m in self._links] + [_sparse_terms(self._tool)]
-        self._lean_terms = [_lean_terms(m) for m in self._links]
-        tool = _lean_terms(self._tool)
-        if tool[:3] != [('perm', (0, 1.0)), ('perm', (1, 1.0)), ('perm', (2, 1.0))] or \
-                sorted(i for i, _ in tool[3][1]) != [2, 3]:
-            raise ValueError('the tool transform must be a translation along link_7 z')
-        self._lean_tool_z = dict(tool[3][1])[2]
+        # The compiled height (_height): [z row of world -> joint 1 (in row 0), the six link
+        # matrices, the tool], one array so the loops pass one reference.
+        self._height_chain = np.zeros((8, 4, 4))
+        self._height_chain[0, 0] = self._z_row
+        self._height_chain[1:7] = self._links
+        self._height_chain[7] = self._tool
 
     def _fk_columns(self, q: list[np.ndarray]) -> list[list[np.ndarray]]:
         """TCP transform as nested lists t[row][col] (3 x 4) of arrays, from per-joint arrays."""
@@ -257,44 +237,6 @@ class ArmKinematics:
         out = _times_constant(r, self._link_terms[-1])[3]
         return np.broadcast_to(out, np.shape(joints[0])) if np.ndim(out) == 0 else out
 
-    def tcp_height_fast(self, joints: list[np.ndarray]) -> np.ndarray:
-        """:meth:`tcp_height_of_joints` from float32 arrays, leaner: the link matrices' entries
-        below _TINY (cos(pi/2) rounding, ~5e-12) are dropped and their +-1 entries become a
-        relabelling with a sign, so a joint costs a rotation and its offsets.  Within
-        _F32_HEIGHT_TOL / 10 of the float64 height (tested); the table check's fast path."""
-        vals = [float(v) for v in self._z_row]  # row entries: value = sign * array
-        signs = [1.0, 1.0, 1.0, 1.0]
-        for j in range(contracts.NUM_JOINTS - 1):
-            c, s = _cos_sin(joints[j])
-            a0, a1 = vals[0], vals[1]
-            same = signs[0] * signs[1] > 0
-            t, u = a0 * c, a1 * s
-            v, w = a1 * c, a0 * s
-            new0, new1 = (t + u if same else t - u), (v - w if same else v + w)
-            row = [(new0, signs[0]), (new1, signs[1]), (vals[2], signs[2]), (vals[3], signs[3])]
-            vals, signs = self._apply_lean(row, self._lean_terms[j])
-        (a2, s2), (a3, s3) = (vals[2], signs[2]), (vals[3], signs[3])
-        f = self._lean_tool_z
-        return a3 * s3 + a2 * (s2 * f)
-
-    @staticmethod
-    def _apply_lean(row, lean):
-        vals, signs = [], []
-        for kind, terms in lean:
-            if kind == 'perm':
-                i, sign = terms
-                vals.append(row[i][0])
-                signs.append(row[i][1] * sign)
-            else:  # offset column: sum of f_i * row_i with the unit term first
-                acc = None
-                for i, f in terms:
-                    a, sign = row[i]
-                    term = a * (f * sign) if f * sign != 1.0 else a
-                    acc = term if acc is None else acc + term
-                vals.append(acc)
-                signs.append(1.0)
-        return vals, signs
-
     # --- inverse kinematics ------------------------------------------------------------------
     def jacobian(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Geometric Jacobian (N, 6, 7) (linear; angular) of the TCP, and the TCP (N, 3, 4)."""
@@ -347,165 +289,212 @@ class KinematicResult:
     item_status: np.ndarray      # (N,) uint8, STATUS_* bits
 
 
-# Internally paths are time-major, (79, 7, B): q_1..q_79 of B trajectories, so that each time
-# step and each joint is a contiguous row and numpy vectorises across trajectories.
+# --- kinematic execution (compiled) ---------------------------------------------------------
+# The execution runs per trajectory in numba-compiled loops that release the GIL, so blocks of
+# a batch run in parallel threads; numpy per-call overheads held the GIL and a second thread
+# made the numpy version slower.  The arithmetic is the float64 one of the contract, in the
+# contract's order, so final positions are bit-identical to the numpy implementation it
+# replaced.  Paths are (79, 7): q_1..q_79 of one trajectory.
 
-def _clipped_paths(d: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Sequential clipped integration; ``d`` (79, 7, B) holds qdot*DT with q_0 added at t=0.
+@njit(nogil=True, cache=True, inline='always')
+def _integrate(traj, b, q0, lo, hi, dt, path, low, high):
+    """Clipped integration of trajectory ``b`` of (N, 7, 79) ``traj`` into ``path`` (79, 7).
 
-    Returns paths (79, 7, B) of q_1..q_79 and whether each trajectory was clipped: the
-    reference definition of clipping (tests compare the fast paths against it).
+    Adding the increments qdot_t DT in time order (q_0 added to the first) is exactly the
+    sequential q_{t+1} = q_t + qdot_t DT.  A trajectory that leaves the limits is clipped by the
+    one-sided reflection map q_t = S_t + max(0, max_{s<=t} (lower - S_s)) (or its mirror image
+    for the upper limit), which equals sequential clipping for a joint that only ever leaves one
+    side; where a joint meets both of its limits, the path is clipped step by step.  Returns
+    (clipped, finite): a NaN or inf increment makes the unclipped sum at q_79 non-finite.
     """
-    lo, hi = contracts.JOINT_LOWER[:, None], contracts.JOINT_UPPER[:, None]
-    out = np.empty_like(d)
-    q = np.clip(d[0], lo, hi)
-    clipped = np.any(q != d[0], axis=0)
-    out[0] = q
-    for t in range(1, d.shape[0]):
-        raw = q + d[t]
-        q = np.clip(raw, lo, hi)
-        clipped |= np.any(q != raw, axis=0)
-        out[t] = q
-    return out, clipped
+    for j in range(_NJ):
+        path[0, j] = np.float64(traj[b, j, 0]) * dt + q0[j]
+    for t in range(1, _NS):
+        for j in range(_NJ):
+            path[t, j] = np.float64(traj[b, j, t]) * dt + path[t - 1, j]
+    for j in range(_NJ):
+        if not math.isfinite(path[_NS - 1, j]):
+            return False, False
+    clipped = False
+    for t in range(_NS):
+        for j in range(_NJ):
+            if path[t, j] < lo[j] or path[t, j] > hi[j]:
+                clipped = True
+    if not clipped:
+        return False, True
+    both = False
+    low[:] = 0.0
+    high[:] = 0.0
+    for t in range(_NS):  # running maxima of the overshoot below / above the limits
+        for j in range(_NJ):
+            v = path[t, j]
+            low[j] = max(low[j], max(lo[j] - v, 0.0))
+            high[j] = max(high[j], max(v - hi[j], 0.0))
+            o = v + low[j] - high[j]
+            if o < lo[j] or o > hi[j]:
+                both = True
+            path[t, j] = o
+    for j in range(_NJ):
+        if low[j] > 0.0 and high[j] > 0.0:
+            both = True
+    if both:
+        for j in range(_NJ):
+            path[0, j] = min(max(np.float64(traj[b, j, 0]) * dt + q0[j], lo[j]), hi[j])
+        for t in range(1, _NS):
+            for j in range(_NJ):
+                raw = path[t - 1, j] + np.float64(traj[b, j, t]) * dt
+                path[t, j] = min(max(raw, lo[j]), hi[j])
+    return True, True
 
 
-def _reflect(paths: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Clipped integration of unclipped paths S (79, 7, B) by the one-sided reflection map.
+@njit(nogil=True, cache=True, inline='always')
+def _height(q, row, chain):
+    """World z of the TCP at configuration ``q[row]`` (libm cos/sin): the z row of the world ->
+    joint-1 transform times Rz(q_j) and the link matrices; Rz(q_7) leaves the TCP (on joint 7's
+    axis) in place.  Compiled for float64 (within _HEIGHT_TOL of :meth:`ArmKinematics.tcp_height`)
+    and float32 arrays (within _F32_HEIGHT_TOL, about twice as fast; both tested)."""
+    r0, r1, r2, r3 = chain[0, 0, 0], chain[0, 0, 1], chain[0, 0, 2], chain[0, 0, 3]
+    for j in range(1, _NJ):  # Rz(q_j-1) then link matrix j (chain: ArmKinematics._height_chain)
+        # (indexing, no views: a view in these loops costs two atomic reference counts)
+        c, s = math.cos(q[row, j - 1]), math.sin(q[row, j - 1])
+        a0, a1 = r0 * c + r1 * s, r1 * c - r0 * s
+        r0, r1, r2, r3 = (
+            a0 * chain[j, 0, 0] + a1 * chain[j, 1, 0] + r2 * chain[j, 2, 0] + r3 * chain[j, 3, 0],
+            a0 * chain[j, 0, 1] + a1 * chain[j, 1, 1] + r2 * chain[j, 2, 1] + r3 * chain[j, 3, 1],
+            a0 * chain[j, 0, 2] + a1 * chain[j, 1, 2] + r2 * chain[j, 2, 2] + r3 * chain[j, 3, 2],
+            a0 * chain[j, 0, 3] + a1 * chain[j, 1, 3] + r2 * chain[j, 2, 3] + r3 * chain[j, 3, 3])
+    tool = _NJ  # the tool matrix follows the six links
+    return (r0 * chain[tool, 0, 3] + r1 * chain[tool, 1, 3] + r2 * chain[tool, 2, 3]
+            + r3 * chain[tool, 3, 3])
 
-    For a joint that only ever leaves one side, sequential clipping gives
-    q_t = S_t + max(0, max_{s<=t} (lower - S_s)) (or the mirror image for the upper limit)
-    exactly; a joint that needs both sides is left to the step-by-step loop (returned mask).
+
+@njit(nogil=True, cache=True, inline='always')
+def _classify(path, row, q32, chain32, chain, table_z):
+    """Whether configuration ``path[row]`` has the TCP above or below ``table_z``, or is
+    within _HEIGHT_TOL of it (_UNSURE: numpy decides), and a lower bound on numpy's float64
+    height.  The float32 height decides unless within _F32_HEIGHT_TOL, then the float64 one."""
+    for j in range(_NJ):
+        q32[0, j] = path[row, j]
+    z = np.float64(_height(q32, 0, chain32))
+    if z < table_z - _F32_HEIGHT_TOL:
+        return _BELOW, z
+    if z > table_z + _F32_HEIGHT_TOL:
+        return _ABOVE, z - _F32_HEIGHT_TOL
+    z = _height(path, row, chain)
+    if z < table_z - _HEIGHT_TOL:
+        return _BELOW, z
+    if z > table_z + _HEIGHT_TOL:
+        return _ABOVE, z - _HEIGHT_TOL
+    return _UNSURE, z - _HEIGHT_TOL
+
+
+@njit(nogil=True, cache=True, inline='always')
+def _travelled(traj, b, dt, moved):
+    """moved[k, j] = sum_{t<k} |qdot_t,j DT| (80, 7) of trajectory ``b``: how far joint j can
+    have turned from q_0 to q_k (seven independent running sums: no dependency across joints)."""
+    moved[0] = 0.0
+    for t in range(_NS):
+        for j in range(_NJ):
+            moved[t + 1, j] = moved[t, j] + abs(np.float64(traj[b, j, t]) * dt)
+
+
+@njit(nogil=True, cache=True, inline='always')
+def _below_table(traj, b, path, dt, reach, chain32, chain, q0_height, table_z, moved, lower, q32,
+                 stack, unsure_b, unsure_q, n_unsure):
+    """Whether the TCP is below ``table_z`` at any q_1..q_79 of ``path``: (below, n_unsure).
+
+    A certificate by bisection.  With ``moved[k, j]`` = sum_{t<k} |qdot_t,j DT|, the travel
+    W = sum_j reach_j (moved[R, j] - moved[L, j]) bounds how far the TCP can move between q_L
+    and q_R (clipping only shortens a step), so any q_t between them is within C of q_L and
+    W - C of q_R (0 <= C <= W): its height is at least (z_L + z_R - W) / 2, with z the lower
+    bounds ``lower`` of :func:`_classify`.  A span where that is above the table needs no more
+    work; otherwise its midpoint is classified and both halves are examined.  Configurations
+    within _HEIGHT_TOL of the table are appended to ``unsure_q`` for numpy's float64 height to
+    decide (:func:`execute_kinematic`), so the result equals the exhaustive numpy check.
     """
-    lo, hi = contracts.JOINT_LOWER[:, None], contracts.JOINT_UPPER[:, None]
-    low = np.maximum(lo - paths, 0.0)
-    high = np.maximum(paths - hi, 0.0)
-    for t in range(1, paths.shape[0]):  # running maxima along time, row by row
-        np.maximum(low[t], low[t - 1], out=low[t])
-        np.maximum(high[t], high[t - 1], out=high[t])
-    out = paths + low - high
-    both = np.any((low[-1] > 0) & (high[-1] > 0), axis=0)
-    both |= np.any((out < lo) | (out > hi), axis=(0, 1))
-    return out, both
+    _travelled(traj, b, dt, moved)
+    first = n_unsure
+    lower[0] = q0_height
+    stack[0, 0], stack[0, 1] = 0, _NS
+    top, k = 1, _NS  # q_79 first, then the midpoints of the spans left
+    while True:
+        state, lower[k] = _classify(path, k - 1, q32, chain32, chain, table_z)
+        if state == _BELOW:
+            return True, first  # decided: the unsure ones of this trajectory no longer matter
+        if state == _UNSURE:
+            unsure_b[n_unsure] = b
+            for j in range(_NJ):
+                unsure_q[n_unsure, j] = path[k - 1, j]
+            n_unsure += 1
+        k = -1
+        while top > 0 and k < 0:
+            top -= 1
+            lo_, hi_ = stack[top, 0], stack[top, 1]
+            if hi_ - lo_ <= 1:
+                continue
+            w, total = 0.0, 0.0
+            for j in range(_NJ):
+                w += reach[j] * (moved[hi_, j] - moved[lo_, j])
+                total += reach[j] * moved[hi_, j]
+            # the rounding of the sums (<= ~3e-14 total) and of the path's additions
+            w = w * (1.0 + 1e-9) + 1e-12 * total + 1e-12
+            if 0.5 * (lower[lo_] + lower[hi_] - w) <= table_z:
+                k = (lo_ + hi_) // 2
+                stack[top, 0], stack[top, 1] = k, hi_
+                stack[top + 1, 0], stack[top + 1, 1] = lo_, k
+                top += 2
+        if k < 0:
+            return False, n_unsure
 
 
-def _increments(traj: np.ndarray, q0: np.ndarray, out: np.ndarray) -> np.ndarray:
-    """qdot_t * DT in float64, time-major (79, 7, B), with q_0 added to the first step."""
-    np.multiply(traj.transpose(2, 1, 0), contracts.DT, out=out, dtype=np.float64)
-    out[0] += q0[:, None]
-    return out
+@njit(nogil=True, cache=True)
+def _execute_block(traj, q0, lo, hi, dt, check, reach, chain32, chain, q0_height, table_z, final,
+                   status, unsure_b, unsure_q):
+    """Kinematic execution of (B, 7, 79) ``traj``: ``final`` (B, 7) q_79 and ``status`` bits.
+    Returns (number of unsure configurations in unsure_b / unsure_q, index of a trajectory with
+    a non-finite value or -1)."""
+    path = np.empty((_NS, _NJ))
+    low, high = np.empty(_NJ), np.empty(_NJ)
+    moved, lower = np.empty((_NS + 1, _NJ)), np.empty(_NS + 1)
+    q32 = np.empty((1, _NJ), np.float32)
+    stack = np.empty((2 * _NS, 2), np.int64)
+    n_unsure = 0
+    for b in range(traj.shape[0]):
+        clipped, finite = _integrate(traj, b, q0, lo, hi, dt, path, low, high)
+        if not finite:
+            return n_unsure, b
+        for j in range(_NJ):
+            final[b, j] = path[_NS - 1, j]
+        flags = STATUS_JOINT_LIMIT if clipped else 0
+        if check:
+            below, n_unsure = _below_table(traj, b, path, dt, reach, chain32, chain, q0_height,
+                                           table_z, moved, lower, q32, stack, unsure_b,
+                                           unsure_q, n_unsure)
+            if below:
+                flags |= STATUS_BELOW_TABLE
+        status[b] = flags
+    return n_unsure, -1
 
 
-def _segment_sums(x: np.ndarray) -> np.ndarray:
-    """Sums of (79, ...) rows over the steps of each segment between _SEGMENTS checkpoints.
-
-    (np.add.reduceat does the same but is ~10x slower on these shapes.)
-    """
-    full = (_SEGMENTS.size - 1) * _CERTIFY_EVERY
-    if full > x.shape[0]:  # the last segment is shorter
-        full -= _CERTIFY_EVERY
-    out = np.empty((_SEGMENTS.size - 1,) + x.shape[1:])
-    k = full // _CERTIFY_EVERY
-    out[:k] = x[:full].reshape((k, _CERTIFY_EVERY) + x.shape[1:]).sum(axis=1)
-    if k < out.shape[0]:
-        out[k] = x[full:].sum(axis=0)
-    return out
+@njit(nogil=True, cache=True)
+def _paths_block(traj, q0, lo, hi, dt, out):
+    """q_1..q_79 (B, 79, 7) of (B, 7, 79) ``traj`` into ``out``; a non-finite one's index or -1."""
+    low, high = np.empty(_NJ), np.empty(_NJ)
+    for b in range(traj.shape[0]):
+        _, finite = _integrate(traj, b, q0, lo, hi, dt, out[b], low, high)
+        if not finite:
+            return b
+    return -1
 
 
-def _integrate_chunk(traj: np.ndarray, q0: np.ndarray, buf: np.ndarray,
-                     weights: np.ndarray | None = None, reach: np.ndarray | None = None
-                     ) -> tuple[np.ndarray, np.ndarray]:
-    """Paths (79, 7, B) of q_1..q_79 and clipped flags for a (B, 7, 79) float32 chunk.
-
-    Adding the increments in time order is exactly the sequential q_{t+1} = q_t + qdot_t DT.
-    Trajectories that leave the limits are clipped by the reflection map (:func:`_reflect`),
-    or step by step where a joint meets both of its limits.  With ``weights`` (K, B), also
-    stores there, for each segment k of steps _SEGMENTS[k] <= t < _SEGMENTS[k + 1], the bound
-    sum_t sum_j reach_j |qdot_t,j DT| on how far the TCP can move (_below_table), from one
-    float32 product |qdot| @ (reach DT) inflated by _WEIGHT_REL for its rounding.  Raises
-    ValueError on NaN or inf: a non-finite increment makes the unclipped sum at q_79 non-finite.
-    """
-    d = _increments(traj, q0, buf[:, :, :traj.shape[0]])
-    if weights is not None:
-        # float32 |qdot| @ (reach DT): relative error <= ~1e-6, covered by _WEIGHT_REL
-        b, k = traj.shape[0], _SEGMENTS.size - 1
-        step = np.zeros((b, k * _CERTIFY_EVERY), dtype=np.float32)  # steps past q_79: 0
-        np.matmul((reach * contracts.DT).astype(np.float32), np.abs(traj),
-                  out=step[:, :contracts.NUM_STEPS])
-        step = step.reshape(b, k, _CERTIFY_EVERY)
-        acc = step[:, :, 0].copy()
-        for i in range(1, _CERTIFY_EVERY):
-            acc += step[:, :, i]
-        np.multiply(acc.T, 1.0 + _WEIGHT_REL, out=weights)
-    for t in range(1, d.shape[0]):
-        np.add(d[t], d[t - 1], out=d[t])
-    if not np.all(np.isfinite(d[-1])):
-        raise ValueError('trajectories contain NaN or inf')
-    lo, hi = contracts.JOINT_LOWER[:, None], contracts.JOINT_UPPER[:, None]
-    clipped = np.any(d.min(axis=0) < lo, axis=0) | np.any(d.max(axis=0) > hi, axis=0)
-    if np.any(clipped):
-        # On an unclipped trajectory the reflection adds exact zeros, so for many clipped ones
-        # the whole chunk is reflected (no gather/scatter along the batch axis).
-        idx = np.flatnonzero(clipped)
-        if 4 * idx.size >= traj.shape[0]:
-            d[...], both = _reflect(d)
-            idx = np.flatnonzero(both)
-        else:
-            reflected, both = _reflect(d[:, :, idx])
-            d[:, :, idx] = reflected
-            idx = idx[both]
-        if idx.size:
-            inc = _increments(traj[idx], q0, np.empty(d.shape[:2] + (idx.size,)))
-            d[:, :, idx], _ = _clipped_paths(inc)
-    return d, clipped
+def _limits() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    return (np.asarray(contracts.HOME_POSE, dtype=np.float64),
+            np.ascontiguousarray(contracts.JOINT_LOWER, dtype=np.float64),
+            np.ascontiguousarray(contracts.JOINT_UPPER, dtype=np.float64))
 
 
-def _below_table_at(kin: ArmKinematics, joints: list[np.ndarray],
-                    table_z: float) -> tuple[np.ndarray, np.ndarray]:
-    """Whether the TCP is below ``table_z`` at configurations given per joint (float64).  Exact.
-
-    The heights are computed in float32 (numpy's float32 sin/cos are SIMD, ~15x faster than its
-    scalar float64 ones) and are within _F32_HEIGHT_TOL of the float64 heights; only the
-    configurations closer than that to the table are recomputed in float64, so the decision is
-    the float64 one.  Returns (below, a lower bound on the height), both of the joints' shape.
-    """
-    z = kin.tcp_height_fast([q.astype(np.float32) for q in joints[:-1]]).astype(np.float64)
-    below = z < table_z
-    unsure = np.abs(z - table_z) <= _F32_HEIGHT_TOL
-    if np.any(unsure):
-        below[unsure] = kin.tcp_height_of_joints([q[unsure] for q in joints]) < table_z
-    return below, z - _F32_HEIGHT_TOL
-
-
-def _below_table(kin: ArmKinematics, q0_height: float, paths: np.ndarray,
-                 weights: np.ndarray, table_z: float) -> np.ndarray:
-    """Whether the TCP is below ``table_z`` at any q_1..q_79 of (79, 7, B) paths.  Exact.
-
-    The TCP height is evaluated (:func:`_below_table_at`, which also gives lower bounds z) at the
-    checkpoints q_L, L in _SEGMENTS.  ``weights`` (K, B) holds W, the bound on how far the TCP
-    can move between consecutive checkpoints L < R (_integrate_chunk; clipping only shortens a
-    step).  A q_t with L < t < R is within C of q_L and W - C of q_R for some 0 <= C <= W, so
-    its height is at least max(z_L - C, z_R - W + C) >= (z_L + z_R - W) / 2: a segment where
-    that is above the table needs no more work; the configurations inside the other segments are
-    evaluated.  The result equals the exhaustive check at a fraction of its cost.
-    """
-    b = paths.shape[2]
-    zc = np.empty((_SEGMENTS.size, b))
-    zc[0] = q0_height
-    sub = paths[_SEGMENTS[1:] - 1]
-    below_ck, zc[1:] = _below_table_at(
-        kin, [sub[:, j] for j in range(contracts.NUM_JOINTS)], table_z)
-    below = np.any(below_ck, axis=0)
-    # inflated for the rounding of the weights
-    bound = 0.5 * (zc[:-1] + zc[1:] - weights * (1.0 + 1e-9))
-    todo = (bound < table_z + 1e-9) & ~below[None, :]
-    if np.any(todo):
-        segs, cols = np.nonzero(todo)
-        rows, cols = _INTERIOR[segs].ravel(), np.repeat(cols, _INTERIOR.shape[1])
-        keep = rows > 0  # segments shorter than _CERTIFY_EVERY: padding
-        q = paths[rows[keep] - 1, :, cols[keep]]
-        hit, _ = _below_table_at(kin, [q[:, j] for j in range(contracts.NUM_JOINTS)], table_z)
-        below[cols[keep][hit]] = True
-    return below
+def _non_finite(index: int) -> ValueError:
+    return ValueError(f'trajectories contain NaN or inf (trajectory {index})')
 
 
 def execute_kinematic(kin: ArmKinematics, trajectories: np.ndarray,
@@ -515,55 +504,56 @@ def execute_kinematic(kin: ArmKinematics, trajectories: np.ndarray,
 
     q_{t+1} = clip(q_t + qdot_t * DT, JOINT_LOWER, JOINT_UPPER) (docs/design.md "Execution"), end
     state from FK of q_79.  ``check_table`` sets STATUS_BELOW_TABLE when the TCP is below
-    ``table_z`` at any q_t (exact, by checkpoints and a travelled-distance bound:
-    :func:`_below_table`).  ``threads`` > 1 runs blocks in a thread pool (results identical).
-    Integration, clipping and the table check run per chunk of _CHUNK trajectories, so the
-    working set stays in cache; FK of q_79 runs per block of _BLOCK, so that numpy's per-call
-    overhead is small against its arrays.
+    ``table_z`` at any q_t (exact, by a travelled-distance certificate: :func:`_below_table`).
+    ``threads`` > 1 runs blocks of _BLOCK trajectories in a thread pool (the compiled loops
+    release the GIL; results identical).
     """
     traj = _check_batch_shape(trajectories)  # NaN/inf: found by the integration
     if threads < 1:
         raise ValueError(f'threads must be >= 1; got {threads}')
     n = traj.shape[0]
-    q0 = np.asarray(contracts.HOME_POSE, dtype=np.float64)
+    q0, lo, hi = _limits()
     q0_height = float(kin.tcp_height(q0[None])[0])
     final = np.empty((n, contracts.NUM_JOINTS))
     ends = np.empty((n, contracts.END_STATE_DIM))
     status = np.zeros(n, dtype=np.uint8)
-    starts = list(range(0, n, _BLOCK))
+    chain = kin._height_chain
+    chain32 = chain.astype(np.float32)
     local = threading.local()
 
-    def run(block_start: int) -> None:
-        buf = getattr(local, 'buf', None)
-        if buf is None:
-            b = min(n, _CHUNK)
-            buf = local.buf = np.empty((contracts.NUM_STEPS, contracts.NUM_JOINTS, b))
-            local.chunk = np.empty((b,) + contracts.TRAJECTORY_SHAPE, dtype=traj.dtype)
-            local.weights = np.empty((_SEGMENTS.size - 1, b))
-        block_stop = min(block_start + _BLOCK, n)
-        for start in range(block_start, block_stop, _CHUNK):
-            sl = slice(start, min(start + _CHUNK, block_stop))
-            weights = local.weights[:, :sl.stop - sl.start] if check_table else None
-            # A sequential copy first: the time-major integration reads the chunk transposed,
-            # which from main memory (a cold chunk) costs ~5x the copy; from cache it does not.
-            chunk = local.chunk[:sl.stop - sl.start]
-            np.copyto(chunk, traj[sl])
-            paths, clipped = _integrate_chunk(chunk, q0, buf, weights, kin.reach)
-            final[sl] = paths[-1].T
-            flags = clipped.astype(np.uint8) * STATUS_JOINT_LIMIT
-            if check_table:
-                below = _below_table(kin, q0_height, paths, weights, table_z)
-                flags |= below.astype(np.uint8) * STATUS_BELOW_TABLE
-            status[sl] = flags
-        ends[block_start:block_stop] = kin.end_states(final[block_start:block_stop])
+    def run(start: int) -> None:
+        stop = min(start + _BLOCK, n)
+        if getattr(local, 'unsure_b', None) is None:  # untouched until used: no page faults
+            cap = min(n, _BLOCK) * NUM_PATH_POINTS
+            local.unsure_b = np.empty(cap, dtype=np.int64)
+            local.unsure_q = np.empty((cap, contracts.NUM_JOINTS))
+        k, bad = _execute_block(traj[start:stop], q0, lo, hi, contracts.DT, check_table,
+                                kin.reach, chain32, chain, q0_height, float(table_z),
+                                final[start:stop], status[start:stop], local.unsure_b,
+                                local.unsure_q)
+        if bad >= 0:
+            raise _non_finite(start + bad)
+        if k:  # configurations within _HEIGHT_TOL of the table: numpy's float64 height decides
+            hit = kin.tcp_height(local.unsure_q[:k]) < table_z
+            status[start:stop][local.unsure_b[:k][hit]] |= STATUS_BELOW_TABLE
+        ends[start:stop] = kin.end_states(final[start:stop])
 
+    starts = list(range(0, n, _BLOCK))
     if threads == 1 or len(starts) == 1:
         for start in starts:
             run(start)
-    else:  # numpy releases the GIL inside its loops: blocks run in parallel
+    else:
         with ThreadPoolExecutor(max_workers=threads) as pool:
             list(pool.map(run, starts))
     return KinematicResult(final_positions=final, end_states=ends, item_status=status)
+
+
+def compile_kernels(kin: ArmKinematics) -> None:
+    """Compile the execution's loops (or load them from numba's cache, ~0.3 s; compiling takes
+    ~3 s once per installation): a long-lived process calls this at start-up so that its first
+    request does not pay for it."""
+    execute_kinematic(kin, np.zeros((1,) + contracts.TRAJECTORY_SHAPE, np.float32))
+    joint_paths(np.zeros((1,) + contracts.TRAJECTORY_SHAPE, np.float32))
 
 
 def _check_batch_shape(trajectories: np.ndarray) -> np.ndarray:
@@ -582,14 +572,12 @@ def _check_batch_shape(trajectories: np.ndarray) -> np.ndarray:
 def joint_paths(trajectories: np.ndarray) -> np.ndarray:
     """(N, 80, 7) configurations q_0..q_79 (0.1 s apart) of the kinematic execution."""
     traj = contracts.check_trajectories(trajectories)
-    q0 = np.asarray(contracts.HOME_POSE, dtype=np.float64)
-    out = np.empty((traj.shape[0], contracts.NUM_STEPS + 1, contracts.NUM_JOINTS))
+    q0, lo, hi = _limits()
+    out = np.empty((traj.shape[0], NUM_PATH_POINTS, contracts.NUM_JOINTS))
     out[:, 0] = q0
-    buf = np.empty((contracts.NUM_STEPS, contracts.NUM_JOINTS, min(traj.shape[0], _CHUNK)))
-    for start in range(0, traj.shape[0], _CHUNK):
-        sl = slice(start, min(start + _CHUNK, traj.shape[0]))
-        paths, _ = _integrate_chunk(traj[sl], q0, buf)
-        out[sl, 1:] = paths.transpose(2, 0, 1)
+    bad = _paths_block(traj, q0, lo, hi, contracts.DT, out[:, 1:])
+    if bad >= 0:
+        raise _non_finite(bad)
     return out
 
 

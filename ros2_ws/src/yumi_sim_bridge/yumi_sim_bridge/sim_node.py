@@ -58,7 +58,7 @@ from latent_policy_common.managed import ManagedNode, run_managed_node
 from latent_policy_common.node_runtime import declare, guarded, live_parameters
 from latent_policy_msgs.msg import SceneOutcome
 from latent_policy_msgs.srv import ExecuteTrajectories, ResetScene, ResetScenes
-from yumi_sim_bridge import task
+from yumi_sim_bridge import kinematics, task
 from yumi_sim_bridge.simulator import CAMERA_EYE, CAMERA_TARGET, MODES, YumiSim
 
 IMAGE_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
@@ -125,6 +125,8 @@ class YumiSimNode(ManagedNode):
         with self.lock:
             self.sim = YumiSim(**self.sim_args)
             self.sim.reset(self.seed)
+            # compiled now (or loaded from numba's cache), not on the first request
+            kinematics.compile_kernels(self.sim.kinematics)
         self.q = np.asarray(contracts.HOME_POSE, dtype=np.float64).copy()
         self.get_logger().info(f'yumi_sim ready: {self.sim.width}x{self.sim.height} images, '
                                f'{self.mode} execution, scene seed {self.seed}')

@@ -12,7 +12,7 @@ import threading
 import time
 
 from latent_campaign.processes import STOP, NodeProcess
-from latent_policy_common.node_runtime import RESEND_AFTER_S, call_service
+from latent_policy_common.node_runtime import RESEND_AFTER_S, call_service, run_goal
 
 log = logging.getLogger(__name__)
 
@@ -107,26 +107,9 @@ class Graph:
         return call_service(client, request, timeout, resend_after, log=log)
 
     def run_action(self, client, goal, feedback=None, timeout: float = 3600.0):
-        """Send a goal, forward feedback, and return the result (raises on rejection)."""
-        ev = threading.Event()
-        fut = client.send_goal_async(goal, feedback_callback=(
-            (lambda f: feedback(f.feedback)) if feedback else None))
-        fut.add_done_callback(lambda _f: ev.set())
-        if not ev.wait(60.0):
-            raise TimeoutError('action server did not answer the goal within 60 s')
-        handle = fut.result()
-        if not handle.accepted:
-            raise RuntimeError('goal rejected (see the node log)')
-        ev2 = threading.Event()
-        rfut = handle.get_result_async()
-        rfut.add_done_callback(lambda _f: ev2.set())
-        end = time.monotonic() + timeout
-        while not ev2.wait(1.0):
-            self.check_alive()
-            if time.monotonic() > end:
-                handle.cancel_goal_async()
-                raise TimeoutError(f'goal did not finish within {timeout:.0f} s')
-        return rfut.result().result
+        """Send a goal, forward feedback, and return the result (``node_runtime.run_goal``: a
+        goal or result response lost to discovery is recovered; raises on rejection)."""
+        return run_goal(client, goal, timeout, feedback=feedback, poll=self.check_alive, log=log)
 
     def close(self, timeout: float = 10.0) -> None:
         """Stop every node at once (SIGINT to all, then SIGKILL to those still running after

@@ -112,21 +112,15 @@ class DeployedGraph:
         goal = self.PickObject.Goal(source=self.PickObject.Goal.SOURCE_RESET_SCENE,
                                     seed=int(seed), sample=sample, sample_seed=int(sample_seed),
                                     timeout=float(timeout))
-        ev = threading.Event()
-        fut = self.pick_client.send_goal_async(goal)
-        fut.add_done_callback(lambda _f: ev.set())
-        if not ev.wait(30.0):
+        from latent_policy_common.node_runtime import (
+            GoalRejectedError,
+            PeerUnavailableError,
+            run_goal,
+        )
+        try:  # a goal or result response lost to discovery is recovered (run_goal)
+            return run_goal(self.pick_client, goal, timeout + 15.0, accept_timeout=30.0)
+        except (GoalRejectedError, PeerUnavailableError, TimeoutError):
             return None
-        handle = fut.result()
-        if not handle.accepted:
-            return None
-        ev2 = threading.Event()
-        rfut = handle.get_result_async()
-        rfut.add_done_callback(lambda _f: ev2.set())
-        if not ev2.wait(timeout + 15.0):
-            handle.cancel_goal_async()
-            return None
-        return rfut.result().result
 
 
 def trial_record(index: int, seed: int, res, no_result_reason: str) -> dict:

@@ -6,6 +6,8 @@
   timeout (the client's node spun by another thread), which re-sends an idempotent request
   whose response was lost; ``ServiceCaller`` wraps it for a node's calls to its peers, with a
   clear error instead of a hang when a peer stops answering;
+- ``run_goal(client, goal, timeout, ...)``: the same for an action goal and its result (one goal
+  id, re-sent while unanswered; the result re-requested while the goal runs);
 - ``declare(node, name, default, description, read_only, ...)``: parameter with a descriptor
   (and an integer / floating-point range that rclpy enforces);
 - ``live_parameters(node, {name: apply})``: writable parameters applied at run time by on-set
@@ -336,6 +338,103 @@ def call_service(client, request, timeout: float, resend_after: float | None = N
         for f in pending:
             if not f.done():
                 client.remove_pending_request(f)
+
+
+class GoalRejectedError(RuntimeError):
+    """The action server rejected the goal (its log says why)."""
+
+
+RESULT_RESEND_MAX_S = 60.0  # the longest wait between two result requests of a running goal
+
+
+def run_goal(client, goal, timeout: float, feedback: Callable[[Any], None] | None = None,
+             poll: Callable[[], None] | None = None,
+             resend_after: float | None = RESEND_AFTER_S, accept_timeout: float = 60.0,
+             log: logging.Logger | None = None):
+    """Send ``goal`` on the action ``client`` and block until its result message (the client's
+    node spun by another thread); ``feedback(msg)`` gets each feedback message, ``poll()`` runs
+    about once a second (raise from it to give up; the goal is left to the caller).
+
+    A response rmw_fastrtps drops (as ``call_service`` describes) is recovered: the goal goes out
+    with one goal id, and a goal request unanswered after ``resend_after`` s (then twice as
+    long, ...) is sent again with that id.  rclpy's server answers a goal id it already tracks
+    with a rejection, so a rejected re-send is followed by a result request for the id: the
+    result of the goal the first send started, or STATUS_UNKNOWN if the server never took one.
+    The result request is repeated every ``resend_after`` s doubling up to
+    RESULT_RESEND_MAX_S while the goal runs (the server answers each one when the goal ends), so
+    a lost result response costs at most that long.  ``resend_after`` None: each request goes
+    out once.  Raises GoalRejectedError, PeerUnavailableError (no answer to the goal within
+    ``accept_timeout`` s) or TimeoutError (no result within ``timeout`` s; the goal is then
+    cancelled)."""
+    import uuid
+
+    from action_msgs.msg import GoalStatus
+    from unique_identifier_msgs.msg import UUID
+
+    name = getattr(client, 'action_name', None) or getattr(client, '_action_name', 'action')
+    logger = log or logging.getLogger(__name__)
+    goal_id = UUID(uuid=list(uuid.uuid4().bytes))
+    on_feedback = (lambda msg: feedback(msg.feedback)) if feedback is not None else None
+    done = threading.Event()
+
+    def send(request):
+        future = request()
+        future.add_done_callback(lambda _f: done.set())
+        return future
+
+    def wait(futures, until):
+        """The first done future of ``futures`` before ``until``, else None (polls)."""
+        while True:
+            ready = next((f for f in futures if f.done()), None)
+            left = until - time.monotonic()
+            if ready is not None or left <= 0:
+                return ready
+            done.wait(min(1.0, left))
+            done.clear()  # the futures themselves are checked above: no wake-up is lost
+            if poll is not None:
+                poll()
+
+    # 1. The goal, with one id, re-sent while unanswered.
+    sends: list = []
+    window, end = resend_after, time.monotonic() + accept_timeout
+    while True:
+        sends.append(send(lambda: client.send_goal_async(goal, feedback_callback=on_feedback,
+                                                         goal_uuid=goal_id)))
+        answered = wait(sends, end if window is None else min(end, time.monotonic() + window))
+        if answered is not None:
+            break
+        if window is None or time.monotonic() >= end:
+            raise PeerUnavailableError(f'action server {name} did not answer the goal within '
+                                       f'{accept_timeout:.0f} s')
+        logger.warning('action %s: no answer to the goal in %.0f s; sending it again with the '
+                       'same goal id (a response lost while discovery completes)', name, window)
+        window *= 2
+    # (a send still unanswered may be answered later: rclpy completes its future, unused)
+    handle = answered.result()
+    # rejected: by the server's choice when it answered the first send; a re-send's rejection
+    # may be the duplicate id of a goal the server runs (its handle has the same id)
+    probing = not handle.accepted and answered is not sends[0]
+    if not handle.accepted and not probing:
+        raise GoalRejectedError(f'action server {name} rejected the goal (see its log)')
+
+    # 2. The result, re-requested while the goal runs.
+    results: list = []
+    window, end = resend_after, time.monotonic() + timeout
+    while True:
+        results.append(send(handle.get_result_async))
+        answered = wait(results, end if window is None else min(end, time.monotonic() + window))
+        if answered is not None:
+            break
+        if window is None or time.monotonic() >= end:
+            handle.cancel_goal_async()
+            raise TimeoutError(f'goal on {name} did not finish within {timeout:.0f} s')
+        window = min(2 * window, RESULT_RESEND_MAX_S)
+    response = answered.result()  # (the other result requests are answered too, unused)
+    if probing and response.status == GoalStatus.STATUS_UNKNOWN:
+        raise GoalRejectedError(f'action server {name} rejected the goal (see its log)')
+    if probing:
+        logger.warning('action %s: the goal whose answer was lost ran; its result arrived', name)
+    return response.result
 
 
 class ServiceCaller:

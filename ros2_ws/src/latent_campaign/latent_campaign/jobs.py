@@ -228,11 +228,14 @@ def new_bag(root: Path, name: str) -> Path:
 
 
 @contextmanager
-def job_graph(ctx: JobContext, job: str, stop: JobStop, nodes: tuple[str, ...]):
+def job_graph(ctx: JobContext, job: str, stop: JobStop, nodes: tuple[str, ...],
+              topics: tuple[str, ...] = ()):
     """A graph of its own for one job: the nodes in ``nodes`` (of 'yumi_sim',
     'trajectory_generator', 'evaluator', 'em_trainer') on a domain id of its own, namespace
-    /<campaign>/<job>; node logs in logs/<job>/.  Yields its :class:`CampaignTasks`.  Stopped
-    (SIGINT, SIGKILL after the grace period) when the job ends, however it ends."""
+    /<campaign>/<job>; node logs in logs/<job>/; with ``topics``, a bag recorder of them into a
+    fresh bags/<job>_<k>, started with the nodes (:func:`recording`).  Yields its
+    :class:`CampaignTasks`.  Stopped (SIGINT, SIGKILL after the grace period) when the job
+    ends, however it ends."""
     from latent_campaign.graph import Graph
     from latent_campaign.tasks import CampaignTasks
     p = ctx.profile
@@ -256,7 +259,11 @@ def job_graph(ctx: JobContext, job: str, stop: JobStop, nodes: tuple[str, ...]):
             for n in nodes:
                 pkg, exe, params, pfile = specs[n]
                 g.add(n, pkg, exe, params, params_file=pfile)
-            yield CampaignTasks(g, grace=stop.grace)
+            tasks = CampaignTasks(g, grace=stop.grace)
+            if topics:
+                tasks.bag = new_bag(ctx.root, job)
+                tasks.start_recorder(tasks.bag, topics)
+            yield tasks
         finally:
             t1 = time.monotonic()
             g.close()
@@ -266,15 +273,16 @@ def job_graph(ctx: JobContext, job: str, stop: JobStop, nodes: tuple[str, ...]):
                  t=time.time())
 
 
-def record(ctx: JobContext, tasks, bag_name: str, topics) -> Path:
-    """The job's bag recorder into a fresh bags/<bag_name>_<k>, subscribed to ``topics``."""
-    bag = new_bag(ctx.root, bag_name)
+def recording(ctx: JobContext, tasks, job: str, topics) -> Path:
+    """Once the job's nodes are ready: until the bag recorder job_graph started subscribed to
+    ``topics``; its bag."""
     try:
-        tasks.record(bag, topics)
+        tasks.wait_for_recorder(topics)
     except TimeoutError as e:
         raise JobError(str(e)) from e
-    emit(ctx, ev='graph_up', job=bag_name, t=time.time())
-    return bag
+    emit(ctx, ev='graph_up', job=job, t=time.time())
+    assert tasks.bag is not None, 'job_graph was given no topics'
+    return tasks.bag
 
 
 @_interruptible
@@ -286,9 +294,10 @@ def evaluation_job(ctx: JobContext, model_id: str, _model=None) -> dict:
     emit(ctx, ev='start', stage='evaluation', key=model_id, total=0, unit='')
     t0 = time.monotonic()
     job = f'evaluation_{model_id}'
-    with job_graph(ctx, job, stop, ('yumi_sim', 'trajectory_generator', 'evaluator')) as tasks:
+    with job_graph(ctx, job, stop, ('yumi_sim', 'trajectory_generator', 'evaluator'),
+                   EVAL_TOPICS) as tasks:
         tasks.wait_until_ready(EVALUATE, 120.0)
-        bag = record(ctx, tasks, job, EVAL_TOPICS)
+        bag = recording(ctx, tasks, job, EVAL_TOPICS)
         try:
             res = tasks.evaluate(model_id, str(ctx.root / 'dataset'), str(ctx.root / 'metrics'),
                                  ctx.profile, on_feedback=lambda f: emit(
@@ -328,9 +337,10 @@ def policy_job(ctx: JobContext, stage: str, model_id: str, method: str, seed: in
                 best.update({k: ep[k] for k in ('reward', 'scene_seed', 'run_id', 'trajectory',
                                                 'task_state')})
 
-    with job_graph(ctx, job, stop, ('yumi_sim', 'trajectory_generator', 'em_trainer')) as tasks:
+    with job_graph(ctx, job, stop, ('yumi_sim', 'trajectory_generator', 'em_trainer'),
+                   POLICY_TOPICS) as tasks:
         tasks.wait_until_ready(TRAIN_POLICY, 120.0)
-        bag = record(ctx, tasks, job, POLICY_TOPICS)
+        bag = recording(ctx, tasks, job, POLICY_TOPICS)
         try:
             res = tasks.train_policy(
                 method, model_id, seed, iterations, p.em_batch_size, p.reward_target,
@@ -359,9 +369,9 @@ def showcase_job(ctx: JobContext, stage: str, best: dict) -> dict:
         return {}
     stop = JobStop(ctx)
     job = f'{stage}_showcase'
-    with job_graph(ctx, job, stop, ('yumi_sim',)) as tasks:
+    with job_graph(ctx, job, stop, ('yumi_sim',), SHOWCASE_TOPICS) as tasks:
         tasks.wait_until_ready(SHOWCASE, 60.0)
-        record(ctx, tasks, job, SHOWCASE_TOPICS)
+        recording(ctx, tasks, job, SHOWCASE_TOPICS)
         try:
             reward = tasks.showcase(best['scene_seed'], best['trajectory'], best['task_state'])
         except GoalFailed as e:

@@ -48,6 +48,7 @@ class CampaignTasks:
         self.grace = grace  # on a stop, how long the recorder may take to catch up
         self._clients: dict[str, Any] = {}
         self._recording = False
+        self.bag: Path | None = None  # the recorder's bag (jobs.job_graph sets it)
 
     # --- clients -------------------------------------------------------------------------
     def _client(self, name: str):
@@ -206,16 +207,27 @@ class CampaignTasks:
         return float(e.rewards[0])
 
     # --- the bag recorder ----------------------------------------------------------------
-    def record(self, bag: Path, topics: Iterable[str], timeout: float = 60.0) -> None:
-        """Start the graph's ``bag_recorder`` into ``bag`` (split every 2 s) and wait until it
-        subscribed to each of ``topics`` that has a publisher (TimeoutError after
-        ``timeout`` s)."""
+    def start_recorder(self, bag: Path, topics: Iterable[str]) -> None:
+        """Start the graph's ``bag_recorder`` into ``bag`` (split every 2 s); it subscribes to
+        each of ``topics`` as it appears.  Started with the other nodes, it discovers their
+        topics while they come up; :meth:`wait_for_recorder` waits for its subscriptions."""
         topics = tuple(topics)
         self.graph.add('bag_recorder', 'latent_campaign', 'bag_recorder',
                        {'bag_path': str(bag), 'split_seconds': 2.0,
                         'topics': '[' + ','.join(topics) + ']'})
         self._recording = True
-        wait_for_recorder(self.graph, topics, timeout)
+
+    def wait_for_recorder(self, topics: Iterable[str], timeout: float = 60.0) -> None:
+        """Until the recorder subscribed to each of ``topics`` that has a publisher
+        (TimeoutError after ``timeout`` s): call it once the publishers are up (after
+        :meth:`wait_until_ready`), so that no message is published before it records."""
+        wait_for_recorder(self.graph, tuple(topics), timeout)
+
+    def record(self, bag: Path, topics: Iterable[str], timeout: float = 60.0) -> None:
+        """:meth:`start_recorder`, then :meth:`wait_for_recorder`."""
+        topics = tuple(topics)
+        self.start_recorder(bag, topics)
+        self.wait_for_recorder(topics, timeout)
 
     def flush_recorder(self, topic: str, count: int, timeout: float) -> None:
         """On a stop: give the recorder up to ``timeout`` s to take ``count`` messages of

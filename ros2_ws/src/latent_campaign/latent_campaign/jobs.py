@@ -261,8 +261,7 @@ def job_graph(ctx: JobContext, job: str, stop: JobStop, nodes: tuple[str, ...],
                 g.add(n, pkg, exe, params, params_file=pfile)
             tasks = CampaignTasks(g, grace=stop.grace)
             if topics:
-                tasks.bag = new_bag(ctx.root, job)
-                tasks.start_recorder(tasks.bag, topics)
+                tasks.start_recorder(new_bag(ctx.root, job), topics)
             yield tasks
         finally:
             t1 = time.monotonic()
@@ -273,11 +272,11 @@ def job_graph(ctx: JobContext, job: str, stop: JobStop, nodes: tuple[str, ...],
                  t=time.time())
 
 
-def recording(ctx: JobContext, tasks, job: str, topics) -> Path:
+def recording(ctx: JobContext, tasks, job: str) -> Path:
     """Once the job's nodes are ready: until the bag recorder job_graph started subscribed to
-    ``topics``; its bag."""
+    its topics; its bag."""
     try:
-        tasks.wait_for_recorder(topics)
+        tasks.wait_for_recorder()
     except TimeoutError as e:
         raise JobError(str(e)) from e
     emit(ctx, ev='graph_up', job=job, t=time.time())
@@ -297,7 +296,7 @@ def evaluation_job(ctx: JobContext, model_id: str, _model=None) -> dict:
     with job_graph(ctx, job, stop, ('yumi_sim', 'trajectory_generator', 'evaluator'),
                    EVAL_TOPICS) as tasks:
         tasks.wait_until_ready(EVALUATE, 120.0)
-        bag = recording(ctx, tasks, job, EVAL_TOPICS)
+        bag = recording(ctx, tasks, job)
         try:
             res = tasks.evaluate(model_id, str(ctx.root / 'dataset'), str(ctx.root / 'metrics'),
                                  ctx.profile, on_feedback=lambda f: emit(
@@ -340,7 +339,7 @@ def policy_job(ctx: JobContext, stage: str, model_id: str, method: str, seed: in
     with job_graph(ctx, job, stop, ('yumi_sim', 'trajectory_generator', 'em_trainer'),
                    POLICY_TOPICS) as tasks:
         tasks.wait_until_ready(TRAIN_POLICY, 120.0)
-        bag = recording(ctx, tasks, job, POLICY_TOPICS)
+        bag = recording(ctx, tasks, job)
         try:
             res = tasks.train_policy(
                 method, model_id, seed, iterations, p.em_batch_size, p.reward_target,
@@ -371,7 +370,7 @@ def showcase_job(ctx: JobContext, stage: str, best: dict) -> dict:
     job = f'{stage}_showcase'
     with job_graph(ctx, job, stop, ('yumi_sim',), SHOWCASE_TOPICS) as tasks:
         tasks.wait_until_ready(SHOWCASE, 60.0)
-        recording(ctx, tasks, job, SHOWCASE_TOPICS)
+        recording(ctx, tasks, job)
         try:
             reward = tasks.showcase(best['scene_seed'], best['trajectory'], best['task_state'])
         except GoalFailed as e:

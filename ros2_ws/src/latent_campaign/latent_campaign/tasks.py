@@ -48,7 +48,8 @@ class CampaignTasks:
         self.grace = grace  # on a stop, how long the recorder may take to catch up
         self._clients: dict[str, Any] = {}
         self._recording = False
-        self.bag: Path | None = None  # the recorder's bag (jobs.job_graph sets it)
+        self.bag: Path | None = None  # the recorder's bag (start_recorder)
+        self._recorder_topics: tuple[str, ...] = ()
 
     # --- clients -------------------------------------------------------------------------
     def _client(self, name: str):
@@ -211,23 +212,17 @@ class CampaignTasks:
         """Start the graph's ``bag_recorder`` into ``bag`` (split every 2 s); it subscribes to
         each of ``topics`` as it appears.  Started with the other nodes, it discovers their
         topics while they come up; :meth:`wait_for_recorder` waits for its subscriptions."""
-        topics = tuple(topics)
+        self.bag, self._recorder_topics = bag, tuple(topics)
         self.graph.add('bag_recorder', 'latent_campaign', 'bag_recorder',
                        {'bag_path': str(bag), 'split_seconds': 2.0,
-                        'topics': '[' + ','.join(topics) + ']'})
+                        'topics': '[' + ','.join(self._recorder_topics) + ']'})
         self._recording = True
 
-    def wait_for_recorder(self, topics: Iterable[str], timeout: float = 60.0) -> None:
-        """Until the recorder subscribed to each of ``topics`` that has a publisher
+    def wait_for_recorder(self, timeout: float = 60.0) -> None:
+        """Until the recorder subscribed to each of its topics that has a publisher
         (TimeoutError after ``timeout`` s): call it once the publishers are up (after
         :meth:`wait_until_ready`), so that no message is published before it records."""
-        wait_for_recorder(self.graph, tuple(topics), timeout)
-
-    def record(self, bag: Path, topics: Iterable[str], timeout: float = 60.0) -> None:
-        """:meth:`start_recorder`, then :meth:`wait_for_recorder`."""
-        topics = tuple(topics)
-        self.start_recorder(bag, topics)
-        self.wait_for_recorder(topics, timeout)
+        wait_for_recorder(self.graph, self._recorder_topics, timeout)
 
     def flush_recorder(self, topic: str, count: int, timeout: float) -> None:
         """On a stop: give the recorder up to ``timeout`` s to take ``count`` messages of

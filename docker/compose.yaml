@@ -1,4 +1,6 @@
 # The graph's nodes as separate services of one image, host networking, one campaign namespace.
+# The node services are generated from the node table: python -m latent_policy_bringup.compose
+# docker/compose.yaml (tests/test_docker_consistency.py checks them).
 # Artifacts (data set, models, bags) live in the shared ./runs volume.
 x-node: &node
   image: latent-policy:jazzy
@@ -14,23 +16,45 @@ x-node: &node
     - ../runs:/opt/latent_policy/runs
 
 services:
-  yumi_sim:
+  # The graph's nodes (latent_policy_bringup.graphs.NODES) in namespace /lp; the deploy
+  # profile's visuomotor_policy serves a bundle made by `export_policy` with the bundle's
+  # generator in-process (docs/deployment.md).
+  # --- BEGIN node services (python -m latent_policy_bringup.compose; do not edit) ---
+  yumi_sim:  # yumi_sim_bridge/yumi_sim, config/yumi_sim.yaml
     <<: *node
-    command: ["ros2", "run", "yumi_sim_bridge", "yumi_sim", "--ros-args", "-r", "__ns:=/lp"]
-  trajectory_generator:
+    command: ["ros2", "run", "yumi_sim_bridge", "yumi_sim", "--ros-args", "-r", "__ns:=/lp",
+              "--params-file",
+              "/opt/latent_policy/ros2_ws/install/latent_policy_bringup/share/latent_policy_bringup/config/yumi_sim.yaml"]
+  trajectory_generator:  # generative_models/trajectory_generator, config/trajectory_generator.yaml
     <<: *node
-    command: ["ros2", "run", "generative_models", "trajectory_generator", "--ros-args",
-              "-r", "__ns:=/lp", "-p", "models_dir:=/opt/latent_policy/runs/quick/models"]
-  evaluator:
+    command: ["ros2", "run", "generative_models", "trajectory_generator", "--ros-args", "-r",
+              "__ns:=/lp", "--params-file",
+              "/opt/latent_policy/ros2_ws/install/latent_policy_bringup/share/latent_policy_bringup/config/trajectory_generator.yaml",
+              "-p", "models_dir:=/opt/latent_policy/runs/quick/models"]
+  evaluator:  # evaluator/evaluator, config/evaluator.yaml
     <<: *node
-    command: ["ros2", "run", "evaluator", "evaluator", "--ros-args", "-r", "__ns:=/lp"]
-  em_trainer:
+    command: ["ros2", "run", "evaluator", "evaluator", "--ros-args", "-r", "__ns:=/lp",
+              "--params-file",
+              "/opt/latent_policy/ros2_ws/install/latent_policy_bringup/share/latent_policy_bringup/config/evaluator.yaml"]
+  em_trainer:  # em_trainer/em_trainer, config/em_trainer.yaml
     <<: *node
-    command: ["ros2", "run", "em_trainer", "em_trainer", "--ros-args", "-r", "__ns:=/lp"]
-  bag_recorder:
+    command: ["ros2", "run", "em_trainer", "em_trainer", "--ros-args", "-r", "__ns:=/lp",
+              "--params-file",
+              "/opt/latent_policy/ros2_ws/install/latent_policy_bringup/share/latent_policy_bringup/config/em_trainer.yaml"]
+  visuomotor_policy:  # latent_deploy/visuomotor_policy, config/visuomotor_policy.yaml
+    <<: *node
+    command: ["ros2", "run", "latent_deploy", "visuomotor_policy", "--ros-args", "-r", "__ns:=/lp",
+              "--params-file",
+              "/opt/latent_policy/ros2_ws/install/latent_policy_bringup/share/latent_policy_bringup/config/visuomotor_policy.yaml",
+              "-p", "bundle:=/opt/latent_policy/runs/deploy/bundle", "-p", "generator:=bundle"]
+    profiles: ["deploy"]
+  bag_recorder:  # latent_campaign/bag_recorder, config/bag_recorder.yaml
     <<: *node
     command: ["ros2", "run", "latent_campaign", "bag_recorder", "--ros-args", "-r", "__ns:=/lp",
+              "--params-file",
+              "/opt/latent_policy/ros2_ws/install/latent_policy_bringup/share/latent_policy_bringup/config/bag_recorder.yaml",
               "-p", "bag_path:=/opt/latent_policy/runs/docker/bags/graph"]
+  # --- END node services ---
   # The campaign's jobs on a Dask cluster: one scheduler and N workers on loopback
   # (host networking, one machine; on several machines give --host the machine's address and
   # share ./runs).  Each job starts its own nodes in its worker's container with a domain id of
@@ -57,13 +81,6 @@ services:
               "/opt/latent_policy/runs/quick", "--scheduler", "tcp://127.0.0.1:8786"]
     depends_on: [dask_worker]
     profiles: ["cluster"]
-  # The deployed policy (README "Deploying a trained policy") as a managed node on the controller topic, with the bundle's
-  # generator in-process; a bundle comes from `export_policy` (README "Deploying a trained policy").
-  visuomotor_policy:
-    <<: *node
-    command: ["ros2", "run", "latent_deploy", "visuomotor_policy", "--ros-args", "-r", "__ns:=/lp",
-              "-p", "bundle:=/opt/latent_policy/runs/deploy/bundle", "-p", "generator:=bundle"]
-    profiles: ["deploy"]
   # One-shot: the whole deployed graph with its trials (it starts its own node processes).
   deploy:
     <<: *node

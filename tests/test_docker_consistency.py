@@ -5,6 +5,9 @@
 - every pip pin of the image is the project's pin (requirements.txt);
 - every compose service runs `ros2 run <pkg> <exe>` for an executable the package declares, and
   the graph's four nodes each have a service;
+- the node services are the ones generated from the node table (latent_policy_bringup.graphs:
+  every node, its installed parameter file; `python -m latent_policy_bringup.compose
+  docker/compose.yaml` rewrites them);
 - the Dask services (the campaign's jobs, README "Running on a cluster") run the pinned `dask`
   CLI on loopback: a scheduler, a scalable worker that shares the domain-id locks and the
   campaign folder, and a campaign on it.
@@ -57,7 +60,7 @@ def test_dockerfile_builds_the_workspace_on_ros_jazzy():
     assert 'python3 -m latent_policy_common.dds' in entry
     for pkg in ('latent_policy_msgs', 'latent_policy_common', 'yumi_sim_bridge',
                 'generative_models', 'em_trainer', 'evaluator', 'latent_campaign',
-                'latent_deploy'):
+                'latent_deploy', 'latent_policy_bringup'):
         assert (SRC / pkg / 'package.xml').is_file(), pkg
 
 
@@ -90,6 +93,24 @@ def test_compose_services_name_existing_executables():
         seen.add(exe)
     assert {'yumi_sim', 'trajectory_generator', 'evaluator', 'em_trainer',
             'visuomotor_policy', 'deploy'} <= seen
+
+
+def test_compose_node_services_are_generated_from_the_table():
+    from latent_policy_bringup import compose as gen
+    from latent_policy_bringup.graphs import COMPOSE_NAMESPACE, NODES
+    text = (ROOT / 'docker' / 'compose.yaml').read_text()
+    assert gen.render(text) == text, ('docker/compose.yaml is stale: run python -m '
+                                      'latent_policy_bringup.compose docker/compose.yaml')
+    services = yaml.safe_load(text)['services']
+    workdir = re.search(r'^WORKDIR (\S+)', (ROOT / 'docker' / 'Dockerfile').read_text(), re.M)
+    assert workdir and gen.SHARE.startswith(f'{workdir.group(1)}/ros2_ws/install/')
+    for name, spec in NODES.items():
+        cmd = services[name]['command']
+        assert cmd[:4] == ['ros2', 'run', spec.package, spec.executable], name
+        assert f'__ns:={COMPOSE_NAMESPACE}' in cmd
+        pfile = cmd[cmd.index('--params-file') + 1]
+        assert pfile == f'{gen.SHARE}/{spec.params_file}'
+        assert (SRC / 'latent_policy_bringup' / spec.params_file).is_file(), pfile
 
 
 def test_compose_dask_cluster():

@@ -119,11 +119,12 @@ def test_sigint_shuts_down_cleanly(sim):
 
 
 def test_parameters_load_from_yaml(launch, ros_client, tmp_path):
-    """The node reads its parameters from a ROS params file like config/yumi_sim.yaml."""
+    """The node reads its parameters from its params file (latent_policy_bringup's
+    config/yumi_sim.yaml), in any namespace."""
     from pathlib import Path
 
     from latent_policy_msgs.srv import ResetScene
-    cfg = Path(__file__).resolve().parents[2] / 'ros2_ws' / 'src' / 'yumi_sim_bridge' / \
+    cfg = Path(__file__).resolve().parents[2] / 'ros2_ws' / 'src' / 'latent_policy_bringup' / \
         'config' / 'yumi_sim.yaml'
     text = cfg.read_text().replace('image_width: 128', 'image_width: 64')
     assert 'image_width: 64' in text

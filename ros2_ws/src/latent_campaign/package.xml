@@ -10,6 +10,8 @@
   <exec_depend>rclpy</exec_depend>
   <exec_depend>latent_policy_msgs</exec_depend>
   <exec_depend>latent_policy_common</exec_depend>
+  <!-- the node table: its graphs, parameter files -->
+  <exec_depend>latent_policy_bringup</exec_depend>
   <exec_depend>sensor_msgs</exec_depend>
   <exec_depend>geometry_msgs</exec_depend>
   <exec_depend>std_msgs</exec_depend>

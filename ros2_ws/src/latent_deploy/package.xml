@@ -19,6 +19,8 @@
   <exec_depend>trajectory_msgs</exec_depend>
   <exec_depend>latent_policy_msgs</exec_depend>
   <exec_depend>latent_policy_common</exec_depend>
+  <!-- the node table: its graphs, parameter files -->
+  <exec_depend>latent_policy_bringup</exec_depend>
   <exec_depend>em_trainer</exec_depend>
   <exec_depend>generative_models</exec_depend>
   <exec_depend>yumi_sim_bridge</exec_depend>

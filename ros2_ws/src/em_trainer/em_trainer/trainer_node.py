@@ -147,12 +147,9 @@ class EMTrainerNode(Node):
                                           'Most episodes per iteration', read_only=True,
                                           integer_range=(2, 1 << 20)))
         threads = int(declare(self, 'threads', 1, 'Torch CPU threads', read_only=True))
-        # Accepted so that every node of a campaign takes its --device; EM itself always trains
-        # on the CPU (its networks are small and each iteration waits on the simulator); the
-        # GPU paths are the generative models' training and the trajectory_generator node.
-        self.device = declare(self, 'device', 'cpu',
-                              'Ignored: EM trains on the CPU (the campaign passes its --device '
-                              'to every node)', read_only=True)
+        # No device parameter: EM trains on the CPU (its networks are small and each iteration
+        # waits on the simulator); the GPU paths are the generative models' training and the
+        # trajectory_generator node (the campaign gives its --device to those only).
         import torch
         torch.set_num_threads(max(1, threads))
         self.simulator = SimulatorPeer(self, timeout,

@@ -11,7 +11,9 @@ import subprocess
 import threading
 import time
 
-from latent_campaign.processes import STOP, NodeProcess
+from latent_policy_bringup.graphs import PACKAGE, GraphSpec, ros_value
+
+from latent_campaign.processes import STOP, NodeProcess, share_file
 from latent_policy_common.dds import discovery_range
 from latent_policy_common.node_runtime import RESEND_AFTER_S, call_service, run_goal
 
@@ -52,22 +54,33 @@ class Graph:
         self._spin.start()
 
     def add(self, name: str, package: str, executable: str, params: dict | None = None,
-            params_file: Path | None = None, sub_namespace: str = '') -> NodeProcess:
+            params_file: Path | None = None, sub_namespace: str = '',
+            remappings: tuple[tuple[str, str], ...] = ()) -> NodeProcess:
         """Start a node; ``params_file`` (a ROS params YAML) is loaded first, ``params``
         override it.  ``sub_namespace`` puts the node under ``<namespace>/<sub_namespace>``
         (a second copy of a node, e.g. a parallel policy worker)."""
         if name in self.procs and self.procs[name].alive():
             return self.procs[name]
         ns = f'{self.namespace}/{sub_namespace}' if sub_namespace else self.namespace
+        args = ['--params-file', str(params_file)] if params_file else []
+        args += [a for src, dst in remappings for a in ('-r', f'{src}:={dst}')]
         proc = NodeProcess(package, executable, params=params, env=self.env,
-                           args=['--ros-args', '--params-file', str(params_file)]
-                           if params_file else None,
+                           args=['--ros-args', *args] if args else None,
                            log_path=self.log_dir / f'{name}.log', namespace=ns,
                            pass_fds=self.pass_fds)
         proc.start()
         self.procs[name] = proc
         log.info('started %s (pid %d): %s', name, proc.pid, ' '.join(proc.cmd))
         return proc
+
+    def add_graph(self, graph: GraphSpec, values: dict) -> None:
+        """Start every node of ``graph`` (latent_policy_bringup.graphs) in its order, each with
+        its installed parameter file and the graph's overrides (``values`` for their Args)."""
+        for n in graph.nodes:
+            self.add(n.name, n.package, n.executable,
+                     {k: ros_value(v) for k, v in n.overrides(values).items()},
+                     params_file=share_file(PACKAGE, n.params_file), sub_namespace=n.namespace,
+                     remappings=n.remappings)
 
     def stop(self, name: str) -> int | None:
         proc = self.procs.pop(name, None)

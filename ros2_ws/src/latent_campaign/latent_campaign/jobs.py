@@ -11,7 +11,8 @@ the jobs it depends on) and outputs (files in the campaign folder plus a small d
                           node in a graph of its own (resumes from the run's checkpoints)
 - :func:`showcase_job`    a stage's best episode executed as a motion on a simulator
 
-A job that needs a graph starts its own node processes on its worker (``yumi_sim``,
+A job that needs a graph starts its own node processes on its worker (the graphs
+``evaluation``, ``training`` and ``simulation`` of latent_policy_bringup.graphs: ``yumi_sim``,
 ``trajectory_generator``, ``evaluator`` / ``em_trainer`` and a ``bag_recorder``) under the
 namespace ``/<campaign>/<job>`` on a ROS_DOMAIN_ID of its own (:func:`domain_slot`), with
 LOCALHOST discovery; its bag is ``bags/<stage>_<item>_<k>`` (k: the attempt) in the campaign
@@ -27,21 +28,17 @@ from pathlib import Path
 import subprocess
 import time
 
+from latent_policy_bringup.graphs import GRAPHS
+
 from latent_campaign.processes import (
     STOP,
     Interrupted,
     executable_path,
-    share_file,
     start_child,
     stop_children,
 )
 from latent_campaign.profiles import Profile
 from latent_policy_common.files import read_json, write_json
-
-EVAL_TOPICS = ('evaluation_samples', 'metrics', 'model_info')
-POLICY_TOPICS = ('episodes', 'joint_states', 'camera/image_raw', 'camera/camera_info',
-                 'model_info')
-SHOWCASE_TOPICS = ('joint_states', 'camera/image_raw', 'camera/camera_info')
 
 
 class JobError(RuntimeError):
@@ -268,40 +265,28 @@ def new_bag(root: Path, name: str) -> Path:
 
 
 @contextmanager
-def job_graph(ctx: JobContext, job: str, stop: JobStop, nodes: tuple[str, ...],
-              topics: tuple[str, ...] = ()):
-    """A graph of its own for one job: the nodes in ``nodes`` (of 'yumi_sim',
-    'trajectory_generator', 'evaluator', 'em_trainer') on a domain id of its own, namespace
-    /<campaign>/<job>; node logs in logs/<job>/; with ``topics``, a bag recorder of them into a
-    fresh bags/<job>_<k>, started with the nodes (:func:`recording`).  Yields its
-    :class:`CampaignTasks`.  Stopped (SIGINT, SIGKILL after the grace period) when the job
-    ends, however it ends."""
+def job_graph(ctx: JobContext, job: str, stop: JobStop, graph: str):
+    """A graph of its own for one job: the nodes of ``GRAPHS[graph]`` (latent_policy_bringup:
+    each with its parameter file and the graph's overrides; its bag recorder into a fresh
+    bags/<job>_<k>, started with the nodes: :func:`recording`) on a domain id of its own,
+    namespace /<campaign>/<job>; node logs in logs/<job>/.  Yields its :class:`CampaignTasks`.
+    Stopped (SIGINT, SIGKILL after the grace period) when the job ends, however it ends."""
     from latent_campaign.graph import Graph
     from latent_campaign.tasks import CampaignTasks
-    p = ctx.profile
-    results = {'results_root': ctx.folder}
-    specs: dict[str, tuple[str, str, dict, Path | None]] = {
-        'yumi_sim': ('yumi_sim_bridge', 'yumi_sim',
-                     {'execution_mode': p.execution_mode, 'seed': p.seed},
-                     share_file('yumi_sim_bridge', 'config/yumi_sim.yaml')),
-        'trajectory_generator': ('generative_models', 'trajectory_generator',
-                                 {'models_dir': str(ctx.root / 'models'),
-                                  'device': ctx.device}, None),
-        'evaluator': ('evaluator', 'evaluator', {**results, 'overwrite_results': True}, None),
-        'em_trainer': ('em_trainer', 'em_trainer', {'device': ctx.device, **results}, None),
-    }
+    p, spec = ctx.profile, GRAPHS[graph]
+    bag = new_bag(ctx.root, job)
+    values = {'execution_mode': p.execution_mode, 'seed': p.seed, 'device': ctx.device,
+              'models_dir': str(ctx.root / 'models'), 'results_root': ctx.folder,
+              'bag_path': str(bag)}
     with domain_slot(ctx.domain_base) as (dom, fd):
         emit(ctx, ev='domain', job=job, domain_id=dom, host=os.uname().nodename,
              pid=os.getpid(), t=time.time())
         g = Graph(f'{ctx.name}/{job}', dom, ctx.root / 'logs' / job, stop=stop, pass_fds=(fd,))
         t0 = time.monotonic()
         try:
-            for n in nodes:
-                pkg, exe, params, pfile = specs[n]
-                g.add(n, pkg, exe, params, params_file=pfile)
+            g.add_graph(spec, values)
             tasks = CampaignTasks(g, grace=stop.grace)
-            if topics:
-                tasks.start_recorder(new_bag(ctx.root, job), topics)
+            tasks.recorder_started(bag, spec.node('bag_recorder').parameters['topics'])
             yield tasks
         finally:
             t1, closing = time.monotonic(), time.time()
@@ -333,8 +318,7 @@ def evaluation_job(ctx: JobContext, model_id: str, _model=None) -> dict:
     emit(ctx, ev='start', stage='evaluation', key=model_id, total=0, unit='')
     t0 = time.monotonic()
     job = f'evaluation_{model_id}'
-    with job_graph(ctx, job, stop, ('yumi_sim', 'trajectory_generator', 'evaluator'),
-                   EVAL_TOPICS) as tasks:
+    with job_graph(ctx, job, stop, 'evaluation') as tasks:
         tasks.wait_until_ready(EVALUATE, 120.0)
         bag = recording(ctx, tasks, job)
         try:
@@ -376,8 +360,7 @@ def policy_job(ctx: JobContext, stage: str, model_id: str, method: str, seed: in
                 best.update({k: ep[k] for k in ('reward', 'scene_seed', 'run_id', 'trajectory',
                                                 'task_state')})
 
-    with job_graph(ctx, job, stop, ('yumi_sim', 'trajectory_generator', 'em_trainer'),
-                   POLICY_TOPICS) as tasks:
+    with job_graph(ctx, job, stop, 'training') as tasks:
         tasks.wait_until_ready(TRAIN_POLICY, 120.0)
         bag = recording(ctx, tasks, job)
         try:
@@ -408,7 +391,7 @@ def showcase_job(ctx: JobContext, stage: str, best: dict) -> dict:
         return {}
     stop = JobStop(ctx)
     job = f'{stage}_showcase'
-    with job_graph(ctx, job, stop, ('yumi_sim',), SHOWCASE_TOPICS) as tasks:
+    with job_graph(ctx, job, stop, 'simulation') as tasks:
         tasks.wait_until_ready(SHOWCASE, 60.0)
         recording(ctx, tasks, job)
         try:

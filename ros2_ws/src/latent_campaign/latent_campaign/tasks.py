@@ -48,7 +48,7 @@ class CampaignTasks:
         self.grace = grace  # on a stop, how long the recorder may take to catch up
         self._clients: dict[str, Any] = {}
         self._recording = False
-        self.bag: Path | None = None  # the recorder's bag (start_recorder)
+        self.bag: Path | None = None  # the recorder's bag (recorder_started)
         self._recorder_topics: tuple[str, ...] = ()
 
     # --- clients -------------------------------------------------------------------------
@@ -208,14 +208,11 @@ class CampaignTasks:
         return float(e.rewards[0])
 
     # --- the bag recorder ----------------------------------------------------------------
-    def start_recorder(self, bag: Path, topics: Iterable[str]) -> None:
-        """Start the graph's ``bag_recorder`` into ``bag`` (split every 2 s); it subscribes to
-        each of ``topics`` as it appears.  Started with the other nodes, it discovers their
-        topics while they come up; :meth:`wait_for_recorder` waits for its subscriptions."""
+    def recorder_started(self, bag: Path, topics: Iterable[str]) -> None:
+        """The graph's ``bag_recorder`` (started with the other nodes, it discovers their
+        topics while they come up) records ``topics`` into ``bag``: :meth:`wait_for_recorder`
+        waits for its subscriptions, :meth:`stop_recording` stops it."""
         self.bag, self._recorder_topics = bag, tuple(topics)
-        self.graph.add('bag_recorder', 'latent_campaign', 'bag_recorder',
-                       {'bag_path': str(bag), 'split_seconds': 2.0,
-                        'topics': '[' + ','.join(self._recorder_topics) + ']'})
         self._recording = True
 
     def wait_for_recorder(self, timeout: float = 60.0) -> None:

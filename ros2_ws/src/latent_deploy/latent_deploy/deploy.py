@@ -34,14 +34,16 @@ import threading
 import time
 import zlib
 
+from latent_policy_bringup.graphs import GRAPHS
 import numpy as np
 
 from latent_policy_common.files import write_json
 
-NAMESPACE = '/deploy'
-MANAGED = ('yumi_sim', 'trajectory_generator', 'visuomotor_policy')
-BAG_TOPICS = ('camera/image_raw', 'camera/camera_info', 'right_arm_controller/joint_trajectory',
-              'joint_states', 'scene_outcome', '/diagnostics')
+GRAPH = GRAPHS['deploy']  # the deployed graph's nodes and parameters (latent_policy_bringup)
+NAMESPACE = GRAPH.namespace
+# The managed nodes: brought up here (they start with autostart false), in the graph's order.
+MANAGED = tuple(n.name for n in GRAPH.nodes if n.parameters.get('autostart') is False)
+BAG_TOPICS = tuple(GRAPH.node('bag_recorder').parameters['topics'])
 STATUS_NAMES = {0: 'OK', 1: 'INVALID_GOAL', 2: 'NOT_ACTIVE', 3: 'BUSY', 4: 'BAD_IMAGE',
                 5: 'PEER_UNAVAILABLE', 6: 'TIMEOUT', 7: 'CANCELLED', 8: 'INTERNAL_ERROR',
                 9: 'INTERRUPTED'}
@@ -254,20 +256,14 @@ def prepare_bundle(args):
 
 
 def bring_up(g, args, bundle, bundle_dir: Path, out: Path, timeout: float) -> DeployedGraph:
-    """The robot-like graph in ``g``: simulator, generator and policy as managed nodes
-    (configured and activated here) and the bag recorder, subscribed to every topic."""
+    """The robot-like graph in ``g`` (GRAPHS['deploy']): simulator, generator and policy as
+    managed nodes (configured and activated here) and the bag recorder, subscribed to every
+    topic."""
     from latent_campaign.tasks import wait_for_recorder
-    managed = {'autostart': False}
-    g.add('yumi_sim', 'yumi_sim_bridge', 'yumi_sim', {
-        **managed, 'execution_mode': args.mode, 'motion_realtime': args.realtime})
-    g.add('trajectory_generator', 'generative_models', 'trajectory_generator', {
-        **managed, 'models_dir': str(bundle.models_dir.resolve()),
-        'model': bundle.model_id})
-    g.add('visuomotor_policy', 'latent_deploy', 'visuomotor_policy', {
-        **managed, 'bundle': str(bundle_dir.resolve()), 'pick_timeout': timeout})
-    g.add('bag_recorder', 'latent_campaign', 'bag_recorder', {
-        'bag_path': str((out / 'bag').resolve()), 'split_seconds': 2.0,
-        'topics': '[' + ','.join(BAG_TOPICS) + ']'})
+    g.add_graph(GRAPH, {'execution_mode': args.mode, 'motion_realtime': args.realtime,
+                        'models_dir': str(bundle.models_dir.resolve()),
+                        'model': bundle.model_id, 'bundle': str(bundle_dir.resolve()),
+                        'pick_timeout': timeout, 'bag_path': str((out / 'bag').resolve())})
     write_json(out / 'graph.json', {'domain_id': g.domain_id, 'namespace': NAMESPACE,
                                     'nodes': {n: p.pid for n, p in g.procs.items()}})
     say(f'graph: {", ".join(g.procs)} (ROS_DOMAIN_ID {g.domain_id}, namespace {NAMESPACE})')

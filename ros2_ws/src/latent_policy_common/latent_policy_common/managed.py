@@ -156,6 +156,9 @@ class ManagedNode(LifecycleNode):
         return self.create_lifecycle_publisher(*args, **kwargs)
 
     def create_service(self, srv_type, srv_name, callback, **kwargs):
+        if not self._managed_ready:  # Node.__init__'s parameter services answer in every state
+            return Node.create_service(self, srv_type, srv_name, callback, **kwargs)
+
         @functools.wraps(callback)
         def gated(request, response):
             if not self.active:

@@ -1,0 +1,1 @@
+"""The node table: parameter files, graphs, launch files, compose (see .graphs)."""

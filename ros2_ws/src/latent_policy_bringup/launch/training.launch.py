@@ -1,0 +1,15 @@
+"""The training graph: simulator, generator, em_trainer and a bag recorder
+(the campaign's policy jobs).
+
+    ros2 launch latent_policy_bringup training.launch.py [namespace:=/lp] [seed:=3] ...
+
+Made from latent_policy_bringup.graphs.GRAPHS['training'] (its launch arguments and their
+defaults are listed there and by `ros2 launch ... --show-args`).  Runs on a full ROS 2 Jazzy
+install or the docker image; not executed on the wheels-only development set-up (no launch_ros
+there).
+"""
+from latent_policy_bringup.launching import launch_description
+
+
+def generate_launch_description():
+    return launch_description('training')

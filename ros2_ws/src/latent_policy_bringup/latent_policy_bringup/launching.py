@@ -8,7 +8,8 @@ table instead of running them.
 Each node of the graph becomes ``Node(package, executable, name, namespace,
 parameters=[<share>/config/<node>.yaml, overrides], remappings)``; the graph's launch
 arguments (plus ``namespace``) become ``DeclareLaunchArgument``s, and an :class:`Arg` of a node
-takes the argument's value (parsed as YAML, as ``-p name:=value`` would), or ``derive``'s.
+takes the argument's value (parsed as YAML, as ``-p name:=value`` would; an empty one leaves
+the parameter file's value), or ``derive``'s.
 """
 from __future__ import annotations
 
@@ -28,10 +29,13 @@ Derive = Callable[[Mapping[str, Any]], Mapping[str, Any]]
 
 
 def argument_values(graph: GraphSpec, context: LaunchContext) -> dict[str, Any]:
+    """The graph's launch arguments, each parsed as YAML; an empty one is left out (the
+    parameter file's value holds)."""
     out: dict[str, Any] = {}
     for name in graph.arguments:
         text = LaunchConfiguration(name).perform(context)
-        out[name] = yaml.safe_load(text) if text else ''
+        if text:
+            out[name] = yaml.safe_load(text)
     return out
 
 

@@ -18,7 +18,7 @@ from latent_deploy.bundle import MODELS_DIR, read_bundle_spec
 
 def bundle_generator(values):
     """The generator of the bundle: its one-model registry and the model's id."""
-    bundle = str(values['bundle'])
+    bundle = str(values.get('bundle', ''))
     if not bundle:
         raise RuntimeError('deploy.launch.py needs bundle:=<folder made by export_policy>')
     return {'models_dir': os.path.join(bundle, MODELS_DIR),

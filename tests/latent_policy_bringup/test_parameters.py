@@ -13,10 +13,10 @@ import os
 from pathlib import Path
 import re
 
-from latent_policy_bringup.graphs import NODES
 import pytest
 import yaml
 
+from latent_policy_bringup.graphs import NODES
 from latent_policy_common.dds import discovery_range
 import lp_testing
 

@@ -11,9 +11,8 @@ import subprocess
 import threading
 import time
 
-from latent_policy_bringup.graphs import PACKAGE, GraphSpec, ros_value
-
 from latent_campaign.processes import STOP, NodeProcess, share_file
+from latent_policy_bringup.graphs import PACKAGE, GraphSpec, ros_value
 from latent_policy_common.dds import discovery_range
 from latent_policy_common.node_runtime import RESEND_AFTER_S, call_service, run_goal
 

@@ -28,8 +28,6 @@ from pathlib import Path
 import subprocess
 import time
 
-from latent_policy_bringup.graphs import GRAPHS
-
 from latent_campaign.processes import (
     STOP,
     Interrupted,
@@ -38,6 +36,7 @@ from latent_campaign.processes import (
     stop_children,
 )
 from latent_campaign.profiles import Profile
+from latent_policy_bringup.graphs import GRAPHS
 from latent_policy_common.files import read_json, write_json
 
 

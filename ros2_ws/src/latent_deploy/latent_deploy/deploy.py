@@ -34,9 +34,9 @@ import threading
 import time
 import zlib
 
-from latent_policy_bringup.graphs import GRAPHS
 import numpy as np
 
+from latent_policy_bringup.graphs import GRAPHS
 from latent_policy_common.files import write_json
 
 GRAPH = GRAPHS['deploy']  # the deployed graph's nodes and parameters (latent_policy_bringup)

@@ -11,9 +11,8 @@ docker image (not executed on the wheels-only development set-up: no launch_ros 
 """
 import os
 
-from latent_policy_bringup.launching import launch_description
-
 from latent_deploy.bundle import MODELS_DIR, read_bundle_spec
+from latent_policy_bringup.launching import launch_description
 
 
 def bundle_generator(values):

@@ -124,6 +124,10 @@ def make_spec(family: str, latent_dim: int, kl_threshold: float | None = None,
     return ModelSpec(model_id, family, latent_dim, kl_threshold, info_lambda)
 
 
+Q_OPTIMIZERS = ('discriminator', 'generator')
+"""TrainConfig.q_optimizer values: v1's, then the authors'."""
+
+
 @dataclass(frozen=True)
 class TrainConfig:
     """How a model is trained (one per family and profile; override fields with replace())."""
@@ -145,6 +149,22 @@ class TrainConfig:
     generator_dropout: float = 0.0
     """InfoGAN: dropout rate after each hidden ReLU of the generator while training (the
     authors' code: 0.3; Table 7 lists none).  Sampling runs in eval mode, without it."""
+    q_optimizer: str = 'discriminator'
+    """InfoGAN: which optimiser trains the Q head.  'discriminator' (study v1): the D step
+    minimises m_loss + i_loss over the whole DiscriminatorQ, so the information term also
+    trains the body D shares with Q.  'generator' (the authors' code, InfoGAN_yumi.py:
+    ``G_params = Gnet + Qnet``, ``D_params = Snet + Dnet``): the D step trains the shared body
+    and the D head on the D loss alone, and the G step trains the generator and the Q head on
+    g_loss + i_loss."""
+    d_loss_sum: bool = False
+    """InfoGAN: D minimises the *sum* of its real and fake BCE terms (the authors'
+    ``total_d_loss``) instead of their mean (v1); the logged m_loss follows."""
+    grad_clip: float = 0.0
+    """InfoGAN: clip the gradient norm of each trained part (generator, shared body, D head,
+    Q head) to this before every step (the authors' code: 100); 0: no clipping (v1)."""
+    d_steps: int = 1
+    """InfoGAN: D steps per G step, each on its own real mini-batch (an epoch then makes
+    len(batches) // d_steps G steps)."""
 
     def __post_init__(self):
         for name in ('epochs', 'batch_size', 'checkpoint_every'):
@@ -157,6 +177,13 @@ class TrainConfig:
             raise ValueError(f'beta_start must be > 0, got {self.beta_start!r}')
         if not self.beta_growth >= 1.0:
             raise ValueError(f'beta_growth must be >= 1, got {self.beta_growth!r}')
+        if self.q_optimizer not in Q_OPTIMIZERS:
+            raise ValueError(f'q_optimizer must be one of {Q_OPTIMIZERS}, got '
+                             f'{self.q_optimizer!r}')
+        if not self.grad_clip >= 0.0:
+            raise ValueError(f'grad_clip must be >= 0 (0: off), got {self.grad_clip!r}')
+        if int(self.d_steps) != self.d_steps or self.d_steps < 1:
+            raise ValueError(f'd_steps must be a positive integer, got {self.d_steps!r}')
         if not 0.0 <= self.generator_dropout < 1.0:
             raise ValueError('generator_dropout must be in [0, 1), got '
                              f'{self.generator_dropout!r}')

@@ -128,29 +128,54 @@ def info_nll(alpha: torch.Tensor, q_mean: torch.Tensor) -> torch.Tensor:
     return 0.5 * (alpha - q_mean).pow(2).sum(dim=1).mean()
 
 
-def infogan_step(model: InfoGAN, real: torch.Tensor, info_lambda: float,
-                 opt_g: torch.optim.Optimizer, opt_d: torch.optim.Optimizer,
-                 noise: torch.Generator | None = None) -> dict[str, float]:
-    """One D step and one G step on a mini-batch of scaled trajectories (see module docstring)."""
-    n = real.shape[0]
-    alpha = torch.rand((n, model.latent_dim), generator=noise, device=real.device,
-                       dtype=real.dtype) * 2.0 - 1.0  # U(-1, 1), the InfoGAN prior
-    ones = torch.ones(n, device=real.device, dtype=real.dtype)
-    zeros = torch.zeros_like(ones)
-    fake = model.generator(alpha)
+def _clip(params: list[nn.Parameter], max_norm: float) -> None:
+    if max_norm > 0:
+        torch.nn.utils.clip_grad_norm_(params, max_norm)
 
-    opt_d.zero_grad(set_to_none=True)
-    d_real, _ = model.discriminator(real)
-    d_fake, q_mean = model.discriminator(fake.detach())
-    m_loss = 0.5 * (F.binary_cross_entropy(d_real, ones) + F.binary_cross_entropy(d_fake, zeros))
-    (m_loss + info_lambda * info_nll(alpha, q_mean)).backward()
-    opt_d.step()
+
+def infogan_step(model: InfoGAN, real: torch.Tensor | tuple[torch.Tensor, ...],
+                 info_lambda: float, opt_g: torch.optim.Optimizer,
+                 opt_d: torch.optim.Optimizer, noise: torch.Generator | None = None, *,
+                 q_optimizer: str = 'discriminator', d_loss_sum: bool = False,
+                 grad_clip: float = 0.0) -> dict[str, float]:
+    """D step(s) and one G step on mini-batches of scaled trajectories (module docstring).
+
+    ``real``: one batch, or a tuple of batches for one D step each (TrainConfig.d_steps).
+    The keyword options are TrainConfig's (their defaults: study v1, bit for bit).
+    ``q_optimizer='generator'``: opt_d holds the shared body and the D head, opt_g the
+    generator and the Q head, and the D step minimises the D loss alone (the authors' code).
+    """
+    reals = real if isinstance(real, tuple) else (real,)
+    disc = model.discriminator
+    shared_q = q_optimizer == 'discriminator'
+    for real in reals:
+        n = real.shape[0]
+        alpha = torch.rand((n, model.latent_dim), generator=noise, device=real.device,
+                           dtype=real.dtype) * 2.0 - 1.0  # U(-1, 1), the InfoGAN prior
+        ones = torch.ones(n, device=real.device, dtype=real.dtype)
+        zeros = torch.zeros_like(ones)
+        fake = model.generator(alpha)
+
+        opt_d.zero_grad(set_to_none=True)
+        d_real, _ = disc(real)
+        d_fake, q_mean = disc(fake.detach())
+        m_loss = F.binary_cross_entropy(d_real, ones) + F.binary_cross_entropy(d_fake, zeros)
+        if not d_loss_sum:
+            m_loss = 0.5 * m_loss
+        (m_loss + info_lambda * info_nll(alpha, q_mean) if shared_q else m_loss).backward()
+        if grad_clip > 0:
+            for part in (disc.shared, disc.d_head) + ((disc.q_head,) if shared_q else ()):
+                _clip(list(part.parameters()), grad_clip)
+        opt_d.step()
 
     opt_g.zero_grad(set_to_none=True)
-    d_fake, q_mean = model.discriminator(fake)
+    d_fake, q_mean = disc(fake)
     g_loss = F.binary_cross_entropy(d_fake, ones)
     i_loss = info_lambda * info_nll(alpha, q_mean)
     (g_loss + i_loss).backward()
+    if grad_clip > 0:
+        for part in (model.generator,) + (() if shared_q else (disc.q_head,)):
+            _clip(list(part.parameters()), grad_clip)
     opt_g.step()
     return {'g_loss': g_loss.item(), 'i_loss': i_loss.item(), 'm_loss': m_loss.item(),
             'd_real': d_real.mean().item(), 'd_fake': d_fake.mean().item()}

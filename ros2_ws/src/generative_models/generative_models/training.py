@@ -60,7 +60,8 @@ LOG_COLUMNS = {
 _RESUMABLE_CHANGES = ('epochs', 'checkpoint_every')
 # TrainConfig fields added after checkpoints were written: a checkpoint without one was
 # written with this value.
-_ADDED_CONFIG_DEFAULTS = {'generator_dropout': 0.0}
+_ADDED_CONFIG_DEFAULTS = {'generator_dropout': 0.0, 'q_optimizer': 'discriminator',
+                          'd_loss_sum': False, 'grad_clip': 0.0, 'd_steps': 1}
 
 
 def _seeds(seed: int) -> tuple[int, int, int]:
@@ -143,10 +144,18 @@ class _InfoGANTrainer:
         self.module = module
         self.info_lambda = float(spec.info_lambda)
         module.generator.set_dropout(config.generator_dropout)
-        self.opt_g = torch.optim.Adam(module.generator.parameters(), lr=config.lr,
-                                      betas=config.adam_betas)
-        self.opt_d = torch.optim.Adam(module.discriminator.parameters(), lr=config.lr,
-                                      betas=config.adam_betas)
+        self.options = {'q_optimizer': config.q_optimizer, 'd_loss_sum': config.d_loss_sum,
+                        'grad_clip': config.grad_clip}
+        self.d_steps = config.d_steps
+        disc = module.discriminator
+        if config.q_optimizer == 'discriminator':  # study v1
+            g_params = list(module.generator.parameters())
+            d_params = list(disc.parameters())
+        else:  # the authors': G_params = Gnet + Qnet, D_params = Snet + Dnet
+            g_params = list(module.generator.parameters()) + list(disc.q_head.parameters())
+            d_params = list(disc.shared.parameters()) + list(disc.d_head.parameters())
+        self.opt_g = torch.optim.Adam(g_params, lr=config.lr, betas=config.adam_betas)
+        self.opt_d = torch.optim.Adam(d_params, lr=config.lr, betas=config.adam_betas)
 
     def optimizers(self) -> dict[str, torch.optim.Optimizer]:
         return {'adam_g': self.opt_g, 'adam_d': self.opt_d}
@@ -154,12 +163,19 @@ class _InfoGANTrainer:
     def run_epoch(self, data: torch.Tensor, batches, noise: torch.Generator) -> dict[str, float]:
         self.module.train()
         sums: dict[str, float] = {}
-        for idx in batches:
-            out = infogan_step(self.module, data[idx.to(data.device)], self.info_lambda,
-                               self.opt_g, self.opt_d, noise)
-            for k, v in out.items():
-                sums[k] = sums.get(k, 0.0) + v * idx.numel()
-        n = sum(idx.numel() for idx in batches)
+        if self.d_steps > 1:  # d_steps real batches per G step; a short remainder is dropped
+            k = self.d_steps
+            groups = [tuple(batches[i:i + k]) for i in range(0, len(batches) - k + 1, k)]
+        else:
+            groups = [(idx,) for idx in batches]
+        for group in groups:
+            real = tuple(data[idx.to(data.device)] for idx in group)
+            out = infogan_step(self.module, real if self.d_steps > 1 else real[0],
+                               self.info_lambda, self.opt_g, self.opt_d, noise, **self.options)
+            w = group[-1].numel()
+            for key, v in out.items():
+                sums[key] = sums.get(key, 0.0) + v * w
+        n = sum(group[-1].numel() for group in groups)
         return {k: v / n for k, v in sums.items()}
 
     def after_epoch(self, row: dict[str, float], epoch: int) -> None:

@@ -65,6 +65,30 @@ class Generator(nn.Module):
         layers.append(nn.Linear(n_in, contracts.TRAJECTORY_DIM))
         self.net = nn.Sequential(*layers)
         self.set_dropout(dropout)
+        self.smoothing = 0
+        self._to_raw: tuple[torch.Tensor, torch.Tensor, torch.Tensor] | None = None
+
+    def set_smoothing(self, window: int, to_raw: tuple[torch.Tensor, torch.Tensor] | None = None
+                      ) -> None:
+        """A centred moving average over ``window`` steps (odd; 0 or 1: none) of the output's
+        raw trajectories along time, per joint, in train and eval mode alike: part of the
+        model, not a training aid (no parameters: the state dict is the same for every window).
+
+        ``to_raw``: (center, inverse half range), each (7, 79), the InfoGAN scaler's map
+        x = y * half + center (MinMaxScaler.torch_params); the average is taken on x and mapped
+        back, and elements the scaler holds constant (half 0) stay at their constant.  None:
+        the output is raw already (the VAE decoder)."""
+        if int(window) != window or window < 0 or (window > 1 and window % 2 == 0):
+            raise ValueError(f'smoothing window must be 0, 1 or an odd integer, got {window!r}')
+        if window > contracts.TRAJECTORY_SHAPE[1]:
+            raise ValueError(f'smoothing window {window} is longer than a trajectory')
+        self.smoothing = int(window)
+        self._to_raw = None
+        if to_raw is not None:
+            center, half = (torch.as_tensor(t, dtype=torch.float32) for t in to_raw)
+            varying = half > 0
+            self._to_raw = (center, half, torch.where(varying, 1.0 / torch.where(
+                varying, half, torch.ones_like(half)), torch.zeros_like(half)))
 
     def set_dropout(self, p: float) -> None:
         """Dropout rate after each hidden ReLU in train mode (0 <= p < 1)."""
@@ -80,7 +104,17 @@ class Generator(nn.Module):
 
     def forward(self, alpha: torch.Tensor) -> torch.Tensor:
         """(N, Na) latents -> (N, 7, 79) trajectories (in the family's data space)."""
-        return self.net(alpha).reshape(-1, *contracts.TRAJECTORY_SHAPE)
+        out = self.net(alpha).reshape(-1, *contracts.TRAJECTORY_SHAPE)
+        if self.smoothing > 1:
+            if self._to_raw is not None:
+                center, half, inv = (t.to(out.device) for t in self._to_raw)
+                out = out * half + center
+            w = self.smoothing // 2
+            out = nn.functional.avg_pool1d(
+                nn.functional.pad(out, (w, w), mode='replicate'), self.smoothing, stride=1)
+            if self._to_raw is not None:
+                out = (out - center) * inv
+        return out
 
 
 class Encoder(nn.Module):

@@ -107,8 +107,9 @@ def get_spec(model_id: str) -> ModelSpec:
 
 
 def grid(profile: str) -> tuple[ModelSpec, ...]:
-    """The specs a profile trains: all 18 for 'paper' and 'study', QUICK_IDS for 'quick'."""
-    if profile in ('paper', 'study'):
+    """The specs a profile trains: all 18 for 'paper', 'study' and 'study-v2', QUICK_IDS for
+    'quick'."""
+    if profile in ('paper', 'study', 'study-v2'):
         return PAPER_GRID
     if profile == 'quick':
         return tuple(_BY_ID[i] for i in QUICK_IDS)
@@ -149,6 +150,11 @@ class TrainConfig:
     generator_dropout: float = 0.0
     """InfoGAN: dropout rate after each hidden ReLU of the generator while training (the
     authors' code: 0.3; Table 7 lists none).  Sampling runs in eval mode, without it."""
+    generator_smoothing: int = 0
+    """InfoGAN: moving-average window (steps, odd) on the generator's output along time, in
+    training and sampling (architectures.Generator.set_smoothing); 0: none (v1).  The authors'
+    evaluation smoothed InfoGAN samples by a 20-step moving average after the fact
+    (``gan_smooth = 'res_gan20'``); here the generator is trained through the smoothing."""
     q_optimizer: str = 'discriminator'
     """InfoGAN: which optimiser trains the Q head.  'discriminator' (study v1): the D step
     minimises m_loss + i_loss over the whole DiscriminatorQ, so the information term also
@@ -162,6 +168,14 @@ class TrainConfig:
     grad_clip: float = 0.0
     """InfoGAN: clip the gradient norm of each trained part (generator, shared body, D head,
     Q head) to this before every step (the authors' code: 100); 0: no clipping (v1)."""
+    instance_noise: float = 0.0
+    """InfoGAN: standard deviation of Gaussian noise added to every input of D (real and
+    generated, scaled data) in both steps (instance noise, Sonderby et al. 2017, arXiv
+    1610.04490); 0: none (v1)."""
+    data_scaling: str = 'element'
+    """InfoGAN: how the data are mapped to [-1, 1] (infogan.MinMaxScaler.fit): 'element'
+    (v1: each of the 553 elements by its own range) or 'global' (one range for all, the raw
+    geometry that precision/recall measures)."""
     d_steps: int = 1
     """InfoGAN: D steps per G step, each on its own real mini-batch (an epoch then makes
     len(batches) // d_steps G steps)."""
@@ -180,6 +194,14 @@ class TrainConfig:
         if self.q_optimizer not in Q_OPTIMIZERS:
             raise ValueError(f'q_optimizer must be one of {Q_OPTIMIZERS}, got '
                              f'{self.q_optimizer!r}')
+        v = self.generator_smoothing
+        if int(v) != v or v < 0 or (v > 1 and v % 2 == 0):
+            raise ValueError(f'generator_smoothing must be 0, 1 or odd, got {v!r}')
+        if self.data_scaling not in ('element', 'global'):
+            raise ValueError("data_scaling must be 'element' or 'global', got "
+                             f'{self.data_scaling!r}')
+        if not self.instance_noise >= 0.0:
+            raise ValueError(f'instance_noise must be >= 0, got {self.instance_noise!r}')
         if not self.grad_clip >= 0.0:
             raise ValueError(f'grad_clip must be >= 0 (0: off), got {self.grad_clip!r}')
         if int(self.d_steps) != self.d_steps or self.d_steps < 1:
@@ -223,6 +245,17 @@ PROFILES: dict[str, dict[str, TrainConfig]] = {
         FAMILY_VAE: TrainConfig(epochs=140, lr=1e-3, beta_growth=1.1, checkpoint_every=10),
         FAMILY_INFOGAN: TrainConfig(epochs=150, lr=5e-4, adam_betas=(0.5, 0.999),
                                     checkpoint_every=10),
+    },
+    # Study v2 (issue 23; docs/infogan_diagnosis.md): the study's settings, and the InfoGAN
+    # generator's raw output smoothed by a 5-step moving average along time, trained through
+    # (generator_smoothing).  On the human-planner data (15750, seed 0) v1's InfoGAN settings
+    # give samples 10x rougher than the demonstrations (second-difference RMS 0.097 vs 0.009
+    # rad/s) and precision = recall = 0; the same samples smoothed after the fact reach
+    # precision 0.04 (5 steps) / 0.14 (20 steps, the window of the authors' evaluation).
+    'study-v2': {
+        FAMILY_VAE: TrainConfig(epochs=140, lr=1e-3, beta_growth=1.1, checkpoint_every=10),
+        FAMILY_INFOGAN: TrainConfig(epochs=150, lr=5e-4, adam_betas=(0.5, 0.999),
+                                    checkpoint_every=10, generator_smoothing=5),
     },
     # Quick InfoGANs: 200 epochs of 8 batches on 2000 demonstrations; with lr 2e-4 (the
     # paper's) GAN5's precision and recall stay 0, with 5e-4 0 / 0.008, with 1e-3 0.02 / 0.05.

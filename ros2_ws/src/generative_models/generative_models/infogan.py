@@ -17,6 +17,13 @@ unit-variance Gaussian over alpha whose mean is the Q head's output.  One traini
 The generator may train with dropout after its hidden ReLUs (TrainConfig.generator_dropout;
 the authors' code uses 0.3); samples are drawn in eval mode, without it.
 
+Opt-in options (TrainConfig; each default is v1's step bit for bit, see
+docs/infogan_diagnosis.md for what each does to training): ``q_optimizer='generator'`` (the
+authors' split: D's step trains the shared body and the D head on the D loss alone, G's step
+trains the generator and the Q head on g_loss + i_loss), ``d_loss_sum`` (the authors' sum of
+D's two BCE terms), ``grad_clip`` (the authors' 100), ``instance_noise``, ``d_steps`` and
+``data_scaling='global'`` (MinMaxScaler.fit).
+
 Logged columns against the paper's Table 2 (G 2.23-2.81, I 0.10-10.32, M 0.54-0.78) and the
 authors' training code (petrapoklukar/InfoGAN, InfoGAN_yumi.py, in its history):
 
@@ -81,9 +88,21 @@ class MinMaxScaler:
         self.inverse_half_range = np.where(constant, 0.0, half)
 
     @classmethod
-    def fit(cls, trajectories: np.ndarray) -> MinMaxScaler:
+    def fit(cls, trajectories: np.ndarray, mode: str = 'element') -> MinMaxScaler:
+        """Bounds from the data set.  ``mode`` 'element' (v1): each element's own min/max.
+        'global': one min/max over every non-constant element, so the scaled space keeps the
+        raw space's geometry (distances divided by one factor, as precision/recall measures
+        them); constant elements (the padding) stay constant."""
         arr = contracts.check_trajectories(trajectories)
-        return cls(arr.min(axis=0), arr.max(axis=0))
+        lo, hi = arr.min(axis=0).astype(np.float64), arr.max(axis=0).astype(np.float64)
+        if mode == 'global':
+            varying = 0.5 * (hi - lo) >= _MIN_HALF_RANGE
+            if varying.any():
+                lo = np.where(varying, lo[varying].min(), lo)
+                hi = np.where(varying, hi[varying].max(), hi)
+        elif mode != 'element':
+            raise ValueError(f"scaler mode must be 'element' or 'global', got {mode!r}")
+        return cls(lo, hi)
 
     def transform(self, trajectories: np.ndarray) -> np.ndarray:
         arr = np.asarray(trajectories, dtype=np.float64)
@@ -137,7 +156,7 @@ def infogan_step(model: InfoGAN, real: torch.Tensor | tuple[torch.Tensor, ...],
                  info_lambda: float, opt_g: torch.optim.Optimizer,
                  opt_d: torch.optim.Optimizer, noise: torch.Generator | None = None, *,
                  q_optimizer: str = 'discriminator', d_loss_sum: bool = False,
-                 grad_clip: float = 0.0) -> dict[str, float]:
+                 grad_clip: float = 0.0, instance_noise: float = 0.0) -> dict[str, float]:
     """D step(s) and one G step on mini-batches of scaled trajectories (module docstring).
 
     ``real``: one batch, or a tuple of batches for one D step each (TrainConfig.d_steps).
@@ -146,7 +165,13 @@ def infogan_step(model: InfoGAN, real: torch.Tensor | tuple[torch.Tensor, ...],
     generator and the Q head, and the D step minimises the D loss alone (the authors' code).
     """
     reals = real if isinstance(real, tuple) else (real,)
-    disc = model.discriminator
+    model_disc = model.discriminator
+    if instance_noise > 0:
+        def disc(x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+            return model_disc(x + instance_noise * torch.randn(
+                x.shape, generator=noise, device=x.device, dtype=x.dtype))
+    else:
+        disc = model_disc
     shared_q = q_optimizer == 'discriminator'
     for real in reals:
         n = real.shape[0]
@@ -164,7 +189,8 @@ def infogan_step(model: InfoGAN, real: torch.Tensor | tuple[torch.Tensor, ...],
             m_loss = 0.5 * m_loss
         (m_loss + info_lambda * info_nll(alpha, q_mean) if shared_q else m_loss).backward()
         if grad_clip > 0:
-            for part in (disc.shared, disc.d_head) + ((disc.q_head,) if shared_q else ()):
+            for part in ((model_disc.shared, model_disc.d_head)
+                         + ((model_disc.q_head,) if shared_q else ())):
                 _clip(list(part.parameters()), grad_clip)
         opt_d.step()
 
@@ -174,7 +200,7 @@ def infogan_step(model: InfoGAN, real: torch.Tensor | tuple[torch.Tensor, ...],
     i_loss = info_lambda * info_nll(alpha, q_mean)
     (g_loss + i_loss).backward()
     if grad_clip > 0:
-        for part in (model.generator,) + (() if shared_q else (disc.q_head,)):
+        for part in (model.generator,) + (() if shared_q else (model_disc.q_head,)):
             _clip(list(part.parameters()), grad_clip)
     opt_g.step()
     return {'g_loss': g_loss.item(), 'i_loss': i_loss.item(), 'm_loss': m_loss.item(),

@@ -23,6 +23,7 @@ import torch
 from torch import nn
 
 from generative_models.grid import FAMILIES, FAMILY_INFOGAN, FAMILY_PRIOR
+from generative_models.infogan import MinMaxScaler
 from generative_models.model import TrajectoryModel, build_module, resolve_device
 from latent_policy_common import contracts
 from latent_policy_common.files import atomic_write, read_json, write_json
@@ -249,6 +250,11 @@ def load_model(path_or_id: str | os.PathLike, models_dir: str | os.PathLike | No
     state = load_weights(model_dir / spec.get('weights_file', WEIGHTS_FILE),
                          spec['weights_sha256'], dev)
     module = build_module(spec['family'], int(spec['latent_dim']))
+    smoothing = (spec.get('train_config') or {}).get('generator_smoothing', 0)
+    if smoothing and spec['family'] == FAMILY_INFOGAN and isinstance(spec.get('scaler'), dict):
+        # part of the InfoGAN generator (TrainConfig.generator_smoothing), on raw trajectories
+        module.generator.set_smoothing(
+            int(smoothing), MinMaxScaler.from_dict(spec['scaler']).torch_params('cpu'))
     try:
         module.load_state_dict(state, strict=True)
     except RuntimeError as e:

@@ -60,8 +60,10 @@ LOG_COLUMNS = {
 _RESUMABLE_CHANGES = ('epochs', 'checkpoint_every')
 # TrainConfig fields added after checkpoints were written: a checkpoint without one was
 # written with this value.
-_ADDED_CONFIG_DEFAULTS = {'generator_dropout': 0.0, 'q_optimizer': 'discriminator',
-                          'd_loss_sum': False, 'grad_clip': 0.0, 'd_steps': 1}
+_ADDED_CONFIG_DEFAULTS = {'generator_dropout': 0.0, 'generator_smoothing': 0,
+                          'q_optimizer': 'discriminator', 'd_loss_sum': False,
+                          'grad_clip': 0.0, 'instance_noise': 0.0, 'data_scaling': 'element',
+                          'd_steps': 1}
 
 
 def _seeds(seed: int) -> tuple[int, int, int]:
@@ -145,7 +147,7 @@ class _InfoGANTrainer:
         self.info_lambda = float(spec.info_lambda)
         module.generator.set_dropout(config.generator_dropout)
         self.options = {'q_optimizer': config.q_optimizer, 'd_loss_sum': config.d_loss_sum,
-                        'grad_clip': config.grad_clip}
+                        'grad_clip': config.grad_clip, 'instance_noise': config.instance_noise}
         self.d_steps = config.d_steps
         disc = module.discriminator
         if config.q_optimizer == 'discriminator':  # study v1
@@ -328,7 +330,8 @@ def _set_up(spec: ModelSpec, dataset: str | os.PathLike | Dataset, out_dir: Path
         raise ValueError(f'need at least 2 demonstrations to train, got {traj.shape[0]}')
     ds_sha = ds.metadata.get('sha256') or trajectories_sha256(traj)
 
-    scaler = MinMaxScaler.fit(traj) if spec.family == FAMILY_INFOGAN else None
+    scaler = (MinMaxScaler.fit(traj, config.data_scaling) if spec.family == FAMILY_INFOGAN
+              else None)
     data_np = scaler.transform(traj) if scaler is not None else traj
     data = torch.from_numpy(np.ascontiguousarray(data_np, dtype=np.float32)).to(dev)
 
@@ -336,6 +339,8 @@ def _set_up(spec: ModelSpec, dataset: str | os.PathLike | Dataset, out_dir: Path
     torch.manual_seed(init_seed)
     module = build_module(spec.family, spec.latent_dim).to(dev)
     trainer = _TRAINERS[spec.family](module, spec, config)
+    if scaler is not None and config.generator_smoothing > 1:
+        module.generator.set_smoothing(config.generator_smoothing, scaler.torch_params('cpu'))
     order = torch.Generator('cpu').manual_seed(order_seed)
     noise = torch.Generator(dev).manual_seed(noise_seed)
 

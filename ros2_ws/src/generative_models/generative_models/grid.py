@@ -107,9 +107,8 @@ def get_spec(model_id: str) -> ModelSpec:
 
 
 def grid(profile: str) -> tuple[ModelSpec, ...]:
-    """The specs a profile trains: all 18 for 'paper', 'study' and 'study-v2', QUICK_IDS for
-    'quick'."""
-    if profile in ('paper', 'study', 'study-v2'):
+    """The specs a profile trains: all 18 for 'paper' and 'study', QUICK_IDS for 'quick'."""
+    if profile in ('paper', 'study'):
         return PAPER_GRID
     if profile == 'quick':
         return tuple(_BY_ID[i] for i in QUICK_IDS)
@@ -154,7 +153,8 @@ class TrainConfig:
     """InfoGAN: moving-average window (steps, odd) on the generator's output along time, in
     training and sampling (architectures.Generator.set_smoothing); 0: none (v1).  The authors'
     evaluation smoothed InfoGAN samples by a 20-step moving average after the fact
-    (``gan_smooth = 'res_gan20'``); here the generator is trained through the smoothing."""
+    (``gan_smooth = 'res_gan20'``); here the generator is trained through the smoothing
+    (GAN5 on the human-planner data, 20 epochs: no nearer the data, docs/infogan_diagnosis.md)."""
     q_optimizer: str = 'discriminator'
     """InfoGAN: which optimiser trains the Q head.  'discriminator' (study v1): the D step
     minimises m_loss + i_loss over the whole DiscriminatorQ, so the information term also
@@ -245,17 +245,6 @@ PROFILES: dict[str, dict[str, TrainConfig]] = {
         FAMILY_VAE: TrainConfig(epochs=140, lr=1e-3, beta_growth=1.1, checkpoint_every=10),
         FAMILY_INFOGAN: TrainConfig(epochs=150, lr=5e-4, adam_betas=(0.5, 0.999),
                                     checkpoint_every=10),
-    },
-    # Study v2 (issue 23; docs/infogan_diagnosis.md): the study's settings, and the InfoGAN
-    # generator's raw output smoothed by a 5-step moving average along time, trained through
-    # (generator_smoothing).  On the human-planner data (15750, seed 0) v1's InfoGAN settings
-    # give samples 10x rougher than the demonstrations (second-difference RMS 0.097 vs 0.009
-    # rad/s) and precision = recall = 0; the same samples smoothed after the fact reach
-    # precision 0.04 (5 steps) / 0.14 (20 steps, the window of the authors' evaluation).
-    'study-v2': {
-        FAMILY_VAE: TrainConfig(epochs=140, lr=1e-3, beta_growth=1.1, checkpoint_every=10),
-        FAMILY_INFOGAN: TrainConfig(epochs=150, lr=5e-4, adam_betas=(0.5, 0.999),
-                                    checkpoint_every=10, generator_smoothing=5),
     },
     # Quick InfoGANs: 200 epochs of 8 batches on 2000 demonstrations; with lr 2e-4 (the
     # paper's) GAN5's precision and recall stay 0, with 5e-4 0 / 0.008, with 1e-3 0.02 / 0.05.

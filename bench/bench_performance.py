@@ -309,18 +309,21 @@ def bench_gen(epochs: int, threads_list, batches) -> None:
           'at the best thread count / two 1-thread workers:')
     for prof in (p for p in profiles.PROFILES.values() if p.name != 'tiny'):
         total, single = 0.0, 0.0
-        specs = [s for s in grid.PAPER_GRID if s.model_id in prof.models]
-        if not any(b == prof.batch_size for (_, _, b) in per) or 1 not in threads_list:
-            print(f'  {prof.name}: batch {prof.batch_size} or 1 thread not measured')
+        specs = [s for s in grid.PAPER_GRID if s.model_id in prof.models.ids]
+        # the batch size the campaign trains at: the train config's (both families' alike)
+        batch = grid.profile_config(prof.models.train_config, grid.FAMILY_VAE).batch_size
+        if not any(b == batch for (_, _, b) in per) or 1 not in threads_list:
+            print(f'  {prof.name}: batch {batch} or 1 thread not measured')
             continue
         for spec in specs:
-            ep = prof.vae_epochs if spec.family == 'vae' else prof.gan_epochs
-            scale = ep * prof.dataset_size / PAPER_DEMOS
+            ep = prof.models.vae_epochs if spec.family == 'vae' else prof.models.gan_epochs
+            scale = ep * prof.dataset.size / PAPER_DEMOS
             total += scale * min(v for (f, _, b), v in per.items()
-                                 if f == spec.family and b == prof.batch_size)
-            single += scale * per[spec.family, 1, prof.batch_size]
-        print(f'  {prof.name:6s} ({len(specs)} models, {prof.dataset_size} demonstrations, '
-              f'{prof.vae_epochs} VAE / {prof.gan_epochs} GAN epochs): {total / 3600:8.2f} h '
+                                 if f == spec.family and b == batch)
+            single += scale * per[spec.family, 1, batch]
+        print(f'  {prof.name:6s} ({len(specs)} models, {prof.dataset.size} demonstrations, '
+              f'{prof.models.vae_epochs} VAE / {prof.models.gan_epochs} GAN epochs): '
+              f'{total / 3600:8.2f} h '
               f'one worker, {single / 7200:8.2f} h two 1-thread workers')
         record(f'generative training, {prof.name} profile', f'{total / 3600:.2f} h CPU one '
                f'worker, {single / 7200:.2f} h two', 'measure only', None, None)

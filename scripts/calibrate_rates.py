@@ -17,7 +17,7 @@ import json
 from pathlib import Path
 import sys
 
-from latent_campaign.profiles import PROFILES
+from latent_campaign.profiles import PROFILES, profile_from_manifest
 from latent_campaign.progress import this_machine
 from latent_campaign.schedule import evaluation_work
 from latent_campaign.timeline import job_rows, load_records, measured_rates, utilisation
@@ -41,7 +41,7 @@ def main(argv=None) -> int:
     default_use = sum(uses) / len(uses) if uses else None
     for folder in args.campaigns:
         manifest = json.loads((folder / 'manifest.json').read_text())
-        profile = PROFILES[manifest['config']['name']]
+        profile = profile_from_manifest(manifest['config'])  # as that campaign ran
         recs = load_records(folder / 'logs' / 'jobs.jsonl')
         if not recs:
             print(f'{folder}: no timeline record (logs/jobs.jsonl)', file=sys.stderr)

@@ -18,7 +18,7 @@ from latent_campaign.processes import executable_path
 from latent_campaign.profiles import TINY
 from lp_testing import campaign_results
 
-TINY_MODELS = frozenset(TINY.models)  # policies/<model>/<seed>: the policies stage's runs
+TINY_MODELS = frozenset(TINY.models.ids)  # policies/<model>/<seed>: the policies stage's runs
 
 pytestmark = pytest.mark.slow
 
@@ -163,15 +163,14 @@ def test_tiny_campaign_killed_mid_stage_resumes_and_reports(tmp_path, node_env,
 
 
 def test_manifest_of_an_older_profile_resumes(tmp_path):
-    """A folder started before Profile.planner existed resumes (the field compares as its
-    default 'v1'); another planner is another configuration."""
-    from dataclasses import replace
-
+    """A folder started before Profile's dataset.planner existed resumes (the field compares
+    as its default 'v1'); another planner is another configuration, refused naming the key."""
     from latent_campaign.manifest import Manifest
-    from latent_campaign.profiles import TINY
+    from latent_campaign.profiles import TINY, updated
     m = Manifest.open(tmp_path, TINY, ['dataset'])
-    del m.data['config']['planner']  # as written before the field existed
+    del m.data['config']['dataset']['planner']  # as written before the field existed
     m.save()
     Manifest.open(tmp_path, TINY, ['dataset'])
-    with pytest.raises(ValueError, match='another configuration'):
-        Manifest.open(tmp_path, replace(TINY, planner='human'), ['dataset'])
+    with pytest.raises(ValueError, match=r"another configuration.*dataset\.planner: 'v1' -> "
+                                         r"'human'"):
+        Manifest.open(tmp_path, updated(TINY, {'dataset.planner': 'human'}), ['dataset'])

@@ -8,7 +8,7 @@ import json
 
 import pytest
 
-from latent_campaign.profiles import TINY
+from latent_campaign.profiles import TINY, updated
 from latent_campaign.progress import comparison_table
 from latent_campaign.schedule import plan_jobs, simulate
 from latent_campaign.timeline import (
@@ -86,7 +86,8 @@ def test_a_still_running_job_has_no_negative_phase():
 
 
 def test_measured_rates_from_the_phases():
-    prof = replace(TINY, em_iterations=2, em_batch_size=10, vae_epochs=5, dataset_size=400)
+    prof = updated(TINY, {'em.iterations': 2, 'em.batch_size': 10, 'models.vae_epochs': 5,
+                           'dataset.size': 400})
     rates = {k: s / u for k, (s, u) in measured_rates(_records(), prof).items()}
     assert rates['executor_start'] == pytest.approx(3)
     assert rates['graph_up/policy'] == pytest.approx(4.5)
@@ -104,9 +105,10 @@ def test_measured_rates_from_the_phases():
 
 
 # A two-model profile whose schedule is worked out by hand below.
-PROFILE = replace(TINY, models=('VAE1', 'GAN1'), policy_seeds=(0,), faithful_seeds=(),
-                  em_iterations=2, em_batch_size=10, vae_epochs=10, gan_epochs=10,
-                  dataset_size=1000)
+PROFILE = updated(TINY, {'models.ids': ('VAE1', 'GAN1'), 'policies.seeds': (0,),
+                         'faithful_em.seeds': (), 'em.iterations': 2, 'em.batch_size': 10,
+                         'models.vae_epochs': 10, 'models.gan_epochs': 10,
+                         'dataset.size': 1000})
 RATES = {'executor_start': 2, 'job_overhead': 0, 'dataset_demo': 0.01, 'model_start': 0,
          'vae_epoch': 1, 'gan_epoch': 2, 'evaluate/tiny': 3, 'latent_episode/b10': 0.5,
          'baseline_episode/b10': 0.25, 'showcase': 1, 'analysis/tiny': 1, 'report/tiny': 2,
@@ -160,7 +162,7 @@ def test_one_worker_runs_everything_in_turn_and_a_missing_rate_projects_nothing(
     rates = {k: v for k, v in RATES.items() if k != 'gan_epoch'}
     assert simulate(PROFILE, plan_jobs(PROFILE, STAGES), STAGES, rates.get) is None
     # an unmeasured batch size takes the nearest measured one's rate per episode
-    other = replace(PROFILE, em_batch_size=12)
+    other = updated(PROFILE, {'em.batch_size': 12})
     rates = {k.replace('/b10', '/b16'): v for k, v in RATES.items()}
     sim16 = simulate(other, plan_jobs(other, STAGES), STAGES, rates.get)
     assert sim16 is not None
@@ -180,7 +182,8 @@ def test_a_job_waits_on_the_worker_that_holds_its_dependency():
     # (4 s) and, done with it while VAE1 (10 s) trains, runs GAN1's evaluation (queued with it, as
     # Dask queues a task where its input is) instead of the VAE5 training still queued on the
     # first worker, which waits for it: this is how the models stage stretches in a campaign.
-    prof = replace(PROFILE, models=('GAN1', 'VAE1', 'VAE5'), gan_epochs=2, baseline=False)
+    prof = updated(PROFILE, {'models.ids': ('GAN1', 'VAE1', 'VAE5'), 'models.gan_epochs': 2,
+                            'baseline.enabled': False})
     sim = simulate(prof, plan_jobs(prof, STAGES), STAGES, RATES.get, workers=2)
     assert sim is not None
     at = {s.job.key: (s.worker, s.start) for s in sim['jobs']}
@@ -192,7 +195,7 @@ def test_a_job_waits_on_the_worker_that_holds_its_dependency():
 
 
 def test_a_policy_stage_ends_with_its_showcase_while_other_jobs_run():
-    prof = replace(PROFILE, faithful_seeds=(0,))
+    prof = updated(PROFILE, {'faithful_em.seeds': (0,)})
     # the VAE1 faithful run (on the other worker) ends while the policies showcase runs
     rates = {**RATES, 'faithful_episode/b10': 0.45}
     sim = simulate(prof, plan_jobs(prof, STAGES), STAGES, rates.get, workers=2)

@@ -19,8 +19,13 @@ item inside a stage is skipped when the stage is re-run):
 
     campaign --profile quick --output runs/quick        (the README's main job)
     campaign --profile paper --output runs/paper        (the paper's sizes; GPU when present)
+    campaign --config my.yaml --set em.iterations=50    (a profile file, a value overridden)
 
-The campaign folder holds ``manifest.json`` (config, seeds, versions, stage status).
+The profile (latent_campaign.profiles) nests the cores' configs; ``--print-config`` shows the
+resolved one, which the manifest and ``config.yaml`` of the campaign folder keep.
+
+The campaign folder holds ``manifest.json`` (the resolved config, seeds, versions, stage
+status) and ``config.yaml`` (the resolved config); a resume with another config is refused.
 
 Stages 1-6 are Dask jobs (latent_campaign.jobs) submitted at once with their dependencies as
 futures: an evaluation or a policy run starts as soon as its model exists.  ``--executor local``
@@ -43,6 +48,7 @@ import json
 import logging
 import os
 from pathlib import Path
+import shlex
 import shutil
 import sys
 import threading
@@ -55,9 +61,9 @@ import zlib
 
 from latent_campaign import schedule
 from latent_campaign.jobs import JobContext
-from latent_campaign.manifest import DONE, RUNNING, Manifest
+from latent_campaign.manifest import CONFIG_FILE, DONE, RUNNING, Manifest
 from latent_campaign.processes import STOP, Interrupted
-from latent_campaign.profiles import PROFILES, Profile
+from latent_campaign.profiles import PROFILES, ConfigError, Profile, load_profile, profile_names
 from latent_campaign.progress import (
     Board,
     EpisodeJobs,
@@ -65,7 +71,6 @@ from latent_campaign.progress import (
     comparison_table,
     describe_machine,
     device_kind,
-    model_epochs,
     projected,
     projection,
     projection_lines,
@@ -116,7 +121,10 @@ class Campaign:
         self._domains: list[dict] = []  # the jobs' domain ids (logs/domains.jsonl)
         self.board = Board()
         self.rates = Rates(device_kind(device))
-        self.resume_command = f'campaign --profile {profile.name} --output {folder}'
+        self.resume_command = (  # main() sets the command as it was given
+            f'campaign --profile {profile.name} --output {folder}'
+            if profile == PROFILES.get(profile.name) else
+            f'campaign --config {folder / CONFIG_FILE} --output {folder}')
         self._stage = ''
         self._interrupted_items: list[str] = []
 
@@ -200,12 +208,12 @@ class Campaign:
         models = {}
         if want('models'):
             gpu = device_kind(self.device) == 'cuda'
-            for m in p.models:
+            for m in p.models.ids:
                 if not (self.models_dir / m / 'spec.json').is_file():
                     models[m] = self.submit('models', m, jobs.model_job, ctx, m,
-                                            model_epochs(p, m), ds, gpu=gpu)
+                                            p.models.epochs(m), ds, gpu=gpu)
         if want('evaluation'):
-            for m in p.models:
+            for m in p.models.ids:
                 if not self.metrics_path(m).is_file():
                     self.submit('evaluation', m, jobs.evaluation_job, ctx, m, models.get(m))
         for stage, runs, iterations, em_config in self.policy_runs():
@@ -262,7 +270,7 @@ class Campaign:
                 self.board.job_start(key, msg['total'], msg['unit'], stage=stage)
         elif ev == 'epoch':
             rate = 'vae_epoch' if key.startswith('VAE') else 'gan_epoch'
-            self.rates.measure(rate, msg['seconds'], p.dataset_size / 1000)
+            self.rates.measure(rate, msg['seconds'], p.dataset.size / 1000)
             self.board.job(key, msg['epoch'], msg['text'])
             self.update_eta()
         elif ev == 'progress':
@@ -293,9 +301,9 @@ class Campaign:
         for stage, runs, iterations, _ in self.policy_runs():
             self._episodes[stage] = EpisodeJobs(
                 board, self.rates,
-                f'{method_rate(stage)}_episode/b{self.profile.em_batch_size}',
+                f'{method_rate(stage)}_episode/b{self.profile.em.batch_size}',
                 {f'{m}{"_paper_em" if stage == "faithful_em" else ""}/{s}':
-                 iterations * self.profile.em_batch_size for m, _, s in runs},
+                 iterations * self.profile.em.batch_size for m, _, s in runs},
                 self.jobs, self.update_eta)
             self._episodes[stage].stage = stage
         t_run = time.monotonic()
@@ -482,22 +490,22 @@ class Campaign:
         if stage == 'dataset':
             return 1
         if stage in ('models', 'evaluation'):
-            return len(p.models)
+            return len(p.models.ids)
         return next(len(r) for s, r, _, _ in self.policy_runs() if s == stage)
 
     # --- stages ------------------------------------------------------------------------------
     def stage_dataset(self):
         res = self._wait('dataset', 'data set')
-        return {'size': res['dataset']['size'] if res else self.profile.dataset_size}
+        return {'size': res['dataset']['size'] if res else self.profile.dataset.size}
 
     def stage_models(self):
         self._wait('models', 'model')
-        return {'models': list(self.profile.models)}
+        return {'models': list(self.profile.models.ids)}
 
     def stage_evaluation(self):
         res = self._wait('evaluation', 'model')
         bags = sorted(r['bag'] for r in res.values() if 'bag' in r)
-        return {'models': list(self.profile.models), **({'bags': bags} if bags else {})}
+        return {'models': list(self.profile.models.ids), **({'bags': bags} if bags else {})}
 
     def _policy_stage(self, stage: str):
         episode_jobs = self._episodes[stage]
@@ -530,7 +538,7 @@ class Campaign:
         return self._policy_stage('policies')
 
     def stage_baseline(self):
-        if not self.profile.baseline:
+        if not self.profile.baseline.enabled:
             return {'skipped': True}
         return self._policy_stage('baseline')
 
@@ -538,7 +546,7 @@ class Campaign:
         """The EM configuration of eqs. (5)/(6) as written (em_trainer.em.em_config_overrides
         'paper') on every model, for the profile's faithful_seeds: does the model ranking
         survive the tuned defaults?"""
-        if not self.profile.faithful_seeds:
+        if not self.profile.faithful_em.seeds:
             return {'skipped': True}
         return self._policy_stage('faithful_em')
 
@@ -564,8 +572,18 @@ class Campaign:
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
-    ap.add_argument('--profile', choices=sorted(PROFILES), default='quick')
-    ap.add_argument('--output', help='campaign folder (default: runs/<profile>)')
+    which = ap.add_mutually_exclusive_group()
+    which.add_argument('--profile', choices=profile_names(),
+                       help='a shipped profile (config/profiles/<name>.yaml; default quick)')
+    which.add_argument('--config', metavar='FILE',
+                       help='a profile YAML file (may start from a shipped one with base:)')
+    ap.add_argument('--set', dest='overrides', action='append', default=[],
+                    metavar='KEY=VALUE',
+                    help='override one value of the profile, a dotted key and a YAML value '
+                         '(em.iterations=50, policies.seeds=[0,1]); repeatable, in order')
+    ap.add_argument('--print-config', action='store_true',
+                    help='print the resolved configuration (YAML) and exit')
+    ap.add_argument('--output', help='campaign folder (default: runs/<profile name>)')
     ap.add_argument('--stages', nargs='+', choices=STAGES, help='run only these stages')
     ap.add_argument('--fresh', action='store_true',
                     help='delete the campaign folder first (everything in it is lost)')
@@ -585,13 +603,22 @@ def main(argv=None) -> int:
     ap.add_argument('--grace', type=float, default=5.0,
                     help='seconds a stopped child gets after SIGINT before SIGKILL')
     args = ap.parse_args(argv)
+    try:
+        profile = load_profile(config=args.config,
+                               name=None if args.config else args.profile or 'quick',
+                               overrides=args.overrides)
+    except ConfigError as e:
+        print(f'[campaign] configuration: {e}', file=sys.stderr)
+        return 2
+    if args.print_config:
+        print(profile.to_yaml(), end='')
+        return 0
     STOP.install(grace=args.grace)  # Ctrl-C / SIGTERM from here on: a clean stop, exit 130
     logging.basicConfig(level=args.log_level, format='%(levelname)s %(name)s: %(message)s')
     os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = discovery_range()  # loopback only
-    folder = Path(args.output or f'runs/{args.profile}')
+    folder = Path(args.output or f'runs/{profile.name}')
     if args.fresh and folder.exists():
         shutil.rmtree(folder)
-    profile = PROFILES[args.profile]
     print(f'[campaign] profile {profile.name} -> {folder} (ROS namespace /{folder.name}, '
           f'stages: {", ".join(args.stages or STAGES)})')
     try:
@@ -601,7 +628,9 @@ def main(argv=None) -> int:
         print(f'[campaign] {e}', file=sys.stderr)
         return 2
     camp.resume_command = ' '.join(
-        ['campaign', '--profile', profile.name, '--output', str(folder)]
+        ['campaign', *(['--config', args.config] if args.config else
+                       ['--profile', args.profile or 'quick']),
+         *[f'--set {shlex.quote(o)}' for o in args.overrides], '--output', str(folder)]
         + (['--stages', *args.stages] if args.stages else [])
         + ([f'--jobs {args.jobs}'] if args.jobs != 2 else [])
         + ([f'--device {args.device}'] if args.device != 'auto' else [])

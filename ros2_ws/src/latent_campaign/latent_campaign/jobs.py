@@ -206,18 +206,18 @@ def dataset_job(ctx: JobContext) -> dict:
     p, out = ctx.profile, ctx.root / 'dataset'
     if (out / 'metadata.json').is_file():
         meta = read_json(out / 'metadata.json')
-        if (meta.get('size') == p.dataset_size and meta.get('seed') == p.seed
-                and meta.get('planner_name', 'v1') == p.planner):
+        if (meta.get('size') == p.dataset.size and meta.get('seed') == p.seed
+                and meta.get('planner_name', 'v1') == p.dataset.planner):
             return {'size': meta['size']}
         raise JobError(f'{out} holds another data set (size {meta.get("size")}, planner '
                        f'{meta.get("planner_name", "v1")})')
     emit(ctx, ev='start', stage='dataset', key='dataset', total=0, unit='')
     t0 = time.time()
     run_cli(ctx, JobStop(ctx), 'yumi_sim_bridge', 'build_demonstrations',
-            ['--output', str(out), '--size', str(p.dataset_size), '--seed', str(p.seed),
-             '--planner', p.planner, '--no-progress'], 'dataset')
-    emit(ctx, ev='compute', t0=t0, t1=time.time(), units=p.dataset_size)
-    return {'size': p.dataset_size}
+            ['--output', str(out), '--size', str(p.dataset.size), '--seed', str(p.seed),
+             '--planner', p.dataset.planner, '--no-progress'], 'dataset')
+    emit(ctx, ev='compute', t0=t0, t1=time.time(), units=p.dataset.size)
+    return {'size': p.dataset.size}
 
 
 @_interruptible
@@ -243,7 +243,7 @@ def model_job(ctx: JobContext, model_id: str, epochs: int, _dataset=None) -> dic
 
     run_cli(ctx, JobStop(ctx), 'generative_models', 'train_generative_model',
             ['--dataset', str(ctx.root / 'dataset'), '--model', model_id,
-             '--output', str(models), '--profile', p.train_config,
+             '--output', str(models), '--profile', p.models.train_config,
              '--epochs', str(epochs), '--seed', str(p.seed),
              '--device', ctx.device, '--threads', '1', '--no-progress'],
             f'train_{model_id}', on_poll=poll)
@@ -274,7 +274,7 @@ def job_graph(ctx: JobContext, job: str, stop: JobStop, graph: str):
     from latent_campaign.tasks import CampaignTasks
     p, spec = ctx.profile, GRAPHS[graph]
     bag = new_bag(ctx.root, job)
-    values = {'execution_mode': p.execution_mode, 'seed': p.seed, 'device': ctx.device,
+    values = {'execution_mode': p.simulator.execution_mode, 'seed': p.seed, 'device': ctx.device,
               'models_dir': str(ctx.root / 'models'), 'results_root': ctx.folder,
               'bag_path': str(bag)}
     with domain_slot(ctx.domain_base) as (dom, fd):
@@ -322,7 +322,7 @@ def evaluation_job(ctx: JobContext, model_id: str, _model=None) -> dict:
         bag = recording(ctx, tasks, job)
         try:
             res = tasks.evaluate(model_id, str(ctx.root / 'dataset'), str(ctx.root / 'metrics'),
-                                 ctx.profile, on_feedback=lambda f: emit(
+                                 ctx.profile.evaluation, on_feedback=lambda f: emit(
                                      ctx, ev='progress', stage='evaluation', key=model_id, n=0,
                                      text=f'{f["stage"]} {f["progress"]:.0%}'))
         except GoalFailed as e:
@@ -364,7 +364,7 @@ def policy_job(ctx: JobContext, stage: str, model_id: str, method: str, seed: in
         bag = recording(ctx, tasks, job)
         try:
             res = tasks.train_policy(
-                method, model_id, seed, iterations, p.em_batch_size, p.reward_target,
+                method, model_id, seed, iterations, p.em.batch_size, p.em.reward_target,
                 str(out), em_config, on_episode=on_episode, on_feedback=lambda f: emit(
                     ctx, ev='episodes', stage=stage, key=key, t=time.time(), **f))
         except GoalFailed as e:
@@ -373,7 +373,7 @@ def policy_job(ctx: JobContext, stage: str, model_id: str, method: str, seed: in
                'em_config': em_config or 'tuned',
                **{k: res[k] for k in ('max_average_reward', 'mean_rewards', 'success_rates',
                                       'episodes', 'episodes_to_target')},
-               'reward_target': p.reward_target}
+               'reward_target': p.em.reward_target}
         write_json(out / 'run.json', run)
         tasks.stop_recording({'episodes': res['episodes_seen']})
     with lock:

@@ -6,17 +6,17 @@ why, and leaves the finished ones intact.  A stage stopped by SIGINT / SIGTERM i
 """
 from __future__ import annotations
 
-from dataclasses import asdict
 import datetime as dt
-import json
 from pathlib import Path
 import platform
 from typing import Any
 
+from latent_campaign.profiles import Profile, differences, merge, stored_config
 from latent_policy_common.files import package_versions, read_json, write_json
 
 PENDING, RUNNING, DONE, FAILED = 'pending', 'running', 'done', 'failed'
 INTERRUPTED = 'interrupted'
+CONFIG_FILE = 'config.yaml'  # the resolved configuration, next to manifest.json
 VERSIONED = ('ros-jazzy-rclpy', 'torch', 'pybullet', 'numpy', 'scipy', 'scikit-learn',
              'rosbags', 'opencv-python-headless', 'rtb-data')
 
@@ -30,20 +30,29 @@ class Manifest:
         self.path, self.data = path, data
 
     @classmethod
-    def open(cls, folder: Path, profile, stages: list[str]) -> 'Manifest':
+    def open(cls, folder: Path, profile: Profile, stages: list[str]) -> 'Manifest':
+        """The folder's manifest, created with the resolved configuration of ``profile``
+        (``config``: Profile.to_dict), or the existing one when it holds the same
+        configuration; another configuration is a ValueError naming the keys that differ.
+        A key the stored config lacks (a field added after the folder was started) compares
+        as the field's default, so older campaigns still resume; a config stored in the
+        older flat form is read as its nested equivalent (profiles.stored_config) and kept in
+        today's form."""
         path = folder / 'manifest.json'
-        config = json.loads(json.dumps(asdict(profile)))  # tuples -> lists, as stored
+        config = profile.to_dict()
         if path.exists():
             data = read_json(path)
-            # A Profile field added after this folder was started compares as its default
-            # (e.g. planner 'v1'), so that older campaigns still resume.
-            defaults = json.loads(json.dumps(asdict(type(profile)(name=profile.name))))
-            stored = {**{k: defaults[k] for k in config if k not in data['config']},
-                      **data['config']}
-            if stored != config:
+            defaults = Profile(name=profile.name).to_dict()
+            stored = merge(defaults, stored_config(data['config']))
+            changed = differences(stored, config)
+            if changed:
+                kept = folder / CONFIG_FILE
                 raise ValueError(
                     f'{folder} holds a campaign with another configuration (profile '
-                    f'{data["config"].get("name")!r}); use a new --output folder or --fresh')
+                    f'{data["config"].get("name")!r}; stored -> now: {"; ".join(changed)}); '
+                    'use a new --output folder or --fresh'
+                    + (f', or resume it with --config {kept}' if kept.is_file() else ''))
+            data['config'] = config
             # A stage added to the campaign after this folder was started runs on resume.
             for s in stages:
                 data['stages'].setdefault(s, {'status': PENDING})
@@ -56,6 +65,10 @@ class Manifest:
             }
         m = cls(path, data)
         m.save()
+        (folder / CONFIG_FILE).write_text(
+            '# The resolved configuration of this campaign (manifest.json "config"); resume or '
+            'reproduce it with\n#   campaign --config <this file> --output <folder>\n'
+            + profile.to_yaml())
         return m
 
     def save(self) -> None:

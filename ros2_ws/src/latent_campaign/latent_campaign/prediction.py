@@ -37,6 +37,8 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 
+from latent_campaign.profiles import profile_from_manifest
+
 FEATURES = ('dip', 'dir', 'l3_mse', 'precision', 'recall')
 LOG_FEATURES = ('l3_mse', 'precision', 'recall')  # = evaluator.correlation.LOG_MEASURES
 ALPHAS = (100.0, 10.0, 1.0, 0.1, 0.01)  # ridge penalties on the scaled features, largest first
@@ -311,40 +313,23 @@ def evaluate_in_process(model_dir: Path, dataset: Path, settings_dict: Mapping[s
     return {f: float(getattr(res, f)) for f in FEATURES}
 
 
-# The campaign profile's evaluation fields (manifest.json 'config') -> EvaluationSettings, as
-# the campaign's evaluate goal maps them (latent_campaign.tasks, evaluator_node).
-PROFILE_TO_SETTINGS = (('seed', 'seed'), ('gamma', 'mmd_gamma'),
-                       ('num_interventions', 'interventions'),
-                       ('samples_per_intervention', 'samples_per_intervention'),
-                       ('resamples', 'resamples'), ('permutations', 'permutations'),
-                       ('eta', 'significance'), ('l3_anchors', 'l3_anchors'),
-                       ('l3_points', 'l3_points'), ('l3_train', 'l3_train'),
-                       ('l3_epsilon', 'l3_epsilon'), ('pr_samples', 'pr_samples'),
-                       ('pr_k', 'pr_k'))
 FAMILY_OF_PRIOR = {'normal': 'vae', 'uniform': 'infogan'}
 
 
 def settings_from_profile(config: Mapping[str, Any]) -> dict[str, Any]:
-    """EvaluationSettings fields from a manifest's profile config (0 keeps the default)."""
-    return {dst: config[src] for src, dst in PROFILE_TO_SETTINGS
-            if src in config and (config[src] != 0 or src == 'seed')}
+    """EvaluationSettings fields from a manifest's profile config (the nested form or the older
+    flat one: latent_campaign.profiles.profile_from_manifest)."""
+    return profile_from_manifest(config).evaluation.to_dict()
 
 
 def regenerate_dataset(config: Mapping[str, Any], dest: Path) -> Path:
     """The study's demonstrations rebuilt from its committed seed, size and planner
     (yumi_sim_bridge.demonstrations.build_dataset; one seed gives one data set)."""
-    import inspect
-
     from latent_policy_common.dataset import save_dataset
     from yumi_sim_bridge.demonstrations import build_dataset
-    kw: dict[str, Any] = {'size': int(config['dataset_size']), 'seed': int(config['seed'])}
-    for key in ('planner', 'demonstrations'):  # a profile that names its planner
-        if key in config and config[key] not in (None, ''):
-            if key not in inspect.signature(build_dataset).parameters:
-                raise ValueError(f"the study's profile names {key}={config[key]!r}, which this "
-                                 "checkout's build_dataset does not take; pass --dataset")
-            kw[key] = config[key]
-    return save_dataset(dest, build_dataset(**kw))
+    p = profile_from_manifest(config)
+    return save_dataset(dest, build_dataset(size=p.dataset.size, seed=p.seed,
+                                            planner=p.dataset.planner))
 
 
 def _study_settings(study: Path) -> tuple[dict[str, Any], str]:
@@ -411,12 +396,13 @@ def main(argv=None) -> int:
                     dataset, reference = study / 'dataset', f"the study's data set {study}/dataset"
                 else:
                     config = read_json(study / 'manifest.json')['config']
-                    print(f"[predict_policy] rebuilding the study's {config['dataset_size']} "
-                          f"demonstrations from seed {config['seed']} (the study's planner)",
-                          flush=True)
+                    study_profile = profile_from_manifest(config)
+                    size, seed = study_profile.dataset.size, study_profile.seed
+                    print(f"[predict_policy] rebuilding the study's {size} demonstrations "
+                          f"from seed {seed} (the study's planner)", flush=True)
                     dataset = regenerate_dataset(config, Path(tmp) / 'dataset')
-                    reference = (f"{config['dataset_size']} demonstrations rebuilt from the "
-                                 f"study's seed {config['seed']} and planner")
+                    reference = (f"{size} demonstrations rebuilt from the study's seed {seed} "
+                                 "and planner")
                 print(f'[predict_policy] evaluating {args.model} against {reference} with '
                       f'{whence} (the paper settings take about a minute on 2 cores)',
                       flush=True)

@@ -203,10 +203,6 @@ class Rates:
             pass  # a read-only home only loses the projection for next time
 
 
-def model_epochs(profile, model_id: str) -> int:
-    return profile.vae_epochs if model_id.startswith('VAE') else profile.gan_epochs
-
-
 def projected(profile, rates: Rates, jobs: int, device_kind: str | None = None,
               stages: Sequence[str] | None = None, item_done=None) -> dict | None:
     """The projected schedule of a campaign run (latent_campaign.schedule.simulate): its
@@ -226,8 +222,8 @@ def projection(profile, rates: Rates, jobs: int, device_kind: str | None = None
     src = rates.get('graph_up/policy', kind)[1]
     out: dict[str, tuple[float | None, str]] = {}
     for stage in ('models', 'evaluation', 'policies', 'baseline', 'faithful_em'):
-        if stage == 'baseline' and not profile.baseline or (
-                stage == 'faithful_em' and not profile.faithful_seeds):
+        if stage == 'baseline' and not profile.baseline.enabled or (
+                stage == 'faithful_em' and not profile.faithful_em.seeds):
             continue
         span = sim['stages'].get(stage) if sim else None
         out[stage] = (None if span is None else span[1] - span[0], src)
@@ -251,7 +247,7 @@ def projection_lines(profile, rates: Rates, jobs: int) -> list[str]:
                      f'{format_duration(sim["wall"])} of wall time on {jobs} workers (stages '
                      f'overlap: {parts})')
         sources = sorted({rates.get(k, kind)[1] for k in (
-            'vae_epoch', 'graph_up/policy', f'latent_episode/b{profile.em_batch_size}')})
+            'vae_epoch', 'graph_up/policy', f'latent_episode/b{profile.em.batch_size}')})
         lines.append('[campaign]   rates from ' + '; '.join(sources))
         if kind == 'cpu' and rates.reference_source in sources:
             here = describe_machine(this_machine())

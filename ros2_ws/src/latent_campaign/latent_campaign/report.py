@@ -69,7 +69,7 @@ def model_rows(folder: Path, profile, run_suffix: str = '') -> list[dict[str, An
     """One row per model: training parameters and losses (Tables 1-2), the five measures, and
     the labels of its policy runs policies/<model id><run_suffix>/."""
     rows = []
-    for model_id in profile.models:
+    for model_id in profile.models.ids:
         spec = read_json(folder / 'models' / model_id / 'spec.json')
         metrics = read_json(folder / 'metrics' / f'{model_id}.json')
         losses = spec.get('final_losses', {})
@@ -83,7 +83,7 @@ def model_rows(folder: Path, profile, run_suffix: str = '') -> list[dict[str, An
                'm_loss': _nan(losses.get('m_loss'))}
         row.update({k: _nan(metrics['measures'].get(k)) for k in
                     ('dip', 'dir', 'l3_mse', 'l3_rmse_x1000', 'precision', 'recall')})
-        row.update(labels(load_runs(folder, model_id + run_suffix), profile.reward_target))
+        row.update(labels(load_runs(folder, model_id + run_suffix), profile.em.reward_target))
         rows.append(row)
     return rows
 
@@ -107,11 +107,11 @@ def correlation_tables(rows: list[dict], label: str = LABEL) -> dict[str, Any]:
 def data_efficiency(rows: list[dict], base: list[dict], profile) -> dict[str, Any]:
     """Episodes to the reward target on the seed-averaged curves: the best latent model (the
     one reaching it first) vs the trajectory-space baseline (which may run longer)."""
-    target = profile.reward_target
+    target = profile.em.reward_target
     reached = [r for r in rows if r['episodes_to_target'] >= 0]
     best = min(reached, key=lambda r: r['episodes_to_target']) if reached else None
     de: dict[str, Any] = {'reward_target': target,
-                          'latent_budget': profile.em_iterations * profile.em_batch_size,
+                          'latent_budget': profile.em.iterations * profile.em.batch_size,
                           'best_latent_model': best['model_id'] if best else None,
                           'best_latent_episodes_to_target':
                               best['episodes_to_target'] if best else None}
@@ -134,14 +134,14 @@ def faithful_comparison(folder: Path, profile, rows: list[dict]) -> dict[str, An
     model ranking (Spearman over the labels) and the sign of every correlation finding."""
     from latent_campaign.findings import FINDINGS, cell
     from latent_campaign.prediction import spearman
-    if not profile.faithful_seeds:
+    if not profile.faithful_em.seeds:
         return None
     faithful = model_rows(folder, profile, FAITHFUL_SUFFIX)
     both = [(t, f) for t, f in zip(rows, faithful)
             if math.isfinite(t[LABEL]) and math.isfinite(f[LABEL])]
     if len(both) < 3:
         return {'error': 'fewer than 3 models with both labels'}
-    seeds = list(profile.faithful_seeds)
+    seeds = list(profile.faithful_em.seeds)
     # The tuned label over the same seeds as the faithful runs, and over all seeds.
     tuned_same = [float(np.mean([t['label_per_seed'][s] for s in seeds
                                  if s < len(t['label_per_seed'])])) for t, _ in both]
@@ -550,7 +550,8 @@ def write_report(folder: Path, profile) -> Path:
           *_replay_md(folder),
           *_stages_md(read_json(folder / 'manifest.json')),
           *_timeline_md(folder, out, profile),
-          *_bags_md(folder)]
+          *_bags_md(folder),
+          *_configuration_md(profile)]
     path = out / 'report.md'
     atomic_write(path, lambda f: f.write('\n'.join(md)), mode='w')
     return path
@@ -561,9 +562,9 @@ def _intro_md(folder: Path, profile, rows: list[dict], a: dict) -> list[str]:
     findings (Section 6.3), prediction before training and faithful EM (eqs. 5/6)."""
     return [f'# Campaign report: profile `{profile.name}`', '',
             f'Campaign folder `{folder}`; seed {profile.seed}; data set of '
-            f'{profile.dataset_size} demonstrations; {len(rows)} generative models; policy seeds '
-            f'{list(profile.policy_seeds)}; {profile.em_iterations} EM iterations of '
-            f"{profile.em_batch_size} episodes. Every number below comes from this run's files "
+            f'{profile.dataset.size} demonstrations; {len(rows)} generative models; policy seeds '
+            f'{list(profile.policies.seeds)}; {profile.em.iterations} EM iterations of '
+            f"{profile.em.batch_size} episodes. Every number below comes from this run's files "
             '(models/, metrics/, policies/).', '',
             '## Scope', '', SCOPE,
             '## Findings compared with the paper', '', _verdict_table(a), '',
@@ -626,6 +627,14 @@ def _replay_md(folder: Path) -> list[str]:
             'curve rebuilt from the recorded episodes (`replay_bags`), compared with the online '
             'results.', '',
             _table(replay_rows, ['what', 'bag', 'status']) if replay_rows else 'no bags', '']
+
+
+def _configuration_md(profile) -> list[str]:
+    """The resolved configuration the campaign ran with (manifest.json 'config')."""
+    return ['## Configuration', '',
+            'The resolved profile (latent_campaign.profiles; the campaign folder\'s '
+            '`config.yaml` reproduces it with `campaign --config`):', '',
+            '```yaml', profile.to_yaml().rstrip(), '```', '']
 
 
 def _stages_md(manifest: dict) -> list[str]:

@@ -73,15 +73,15 @@ def policy_runs(profile) -> list[tuple[str, list[tuple[str, str, int]], int, str
     """(stage, [(model id, method, seed)], iterations, em_config) of the policy stages (the
     campaign's Campaign.policy_runs and the projection's schedule)."""
     p = profile
-    out = [('policies', [(m, 'latent', s) for m in p.models for s in p.policy_seeds],
-            p.em_iterations, '')]
-    if p.baseline:
+    out = [('policies', [(m, 'latent', s) for m in p.models.ids for s in p.policies.seeds],
+            p.em.iterations, '')]
+    if p.baseline.enabled:
         out.append(('baseline', [('baseline', 'trajectory_space', s)
-                                 for s in p.baseline_seeds or p.policy_seeds],
-                    p.baseline_iterations or p.em_iterations, ''))
-    if p.faithful_seeds:
-        out.append(('faithful_em', [(m, 'latent', s) for m in p.models
-                                    for s in p.faithful_seeds], p.em_iterations, 'paper'))
+                                 for s in p.baseline.seeds or p.policies.seeds],
+                    p.baseline.iterations or p.em.iterations, ''))
+    if p.faithful_em.seeds:
+        out.append(('faithful_em', [(m, 'latent', s) for m in p.models.ids
+                                    for s in p.faithful_em.seeds], p.em.iterations, 'paper'))
     return out
 
 
@@ -99,13 +99,13 @@ def plan_jobs(profile, stages: list[str], item_done: Callable[[str, str], bool] 
         jobs.append(PlannedJob('dataset', 'dataset', 'dataset', (), priority('dataset')))
     models: dict[str, str] = {}
     if 'models' in stages:
-        for m in p.models:
+        for m in p.models.ids:
             if not done('models', m):
                 jobs.append(PlannedJob('models', m, 'model', ds, priority('models'),
                                        model_id=m))
                 models[m] = f'models:{m}'
     if 'evaluation' in stages:
-        for m in p.models:
+        for m in p.models.ids:
             if not done('evaluation', m):
                 jobs.append(PlannedJob('evaluation', m, 'evaluation',
                                        (models[m],) if m in models else (),
@@ -133,10 +133,10 @@ def plan_jobs(profile, stages: list[str], item_done: Callable[[str, str], bool] 
 def evaluation_work(profile) -> float:
     """A profile's evaluation size in generated samples and the pairwise work on them (a
     proxy, for a profile without a measured ``evaluate/<profile>`` rate)."""
-    p = profile
-    dip = p.num_interventions * p.samples_per_intervention * max(1, p.resamples)
-    return (dip * (1 + p.permutations / 100) + p.l3_anchors * p.l3_points
-            + p.pr_samples * (1 + p.pr_samples / 1000))
+    e = profile.evaluation
+    dip = e.interventions * e.samples_per_intervention * max(1, e.resamples)
+    return (dip * (1 + e.permutations / 100) + e.l3_anchors * e.l3_points
+            + e.pr_samples * (1 + e.pr_samples / 1000))
 
 
 def lookup(get: RateGet, key: str) -> tuple[float | None, str]:
@@ -176,12 +176,12 @@ def job_cost(job: PlannedJob, profile, get: RateGet) -> tuple[float, float, floa
 
     try:
         if job.kind == 'dataset':
-            return over, need('dataset_demo') * p.dataset_size, 0.0
+            return over, need('dataset_demo') * p.dataset.size, 0.0
         if job.kind == 'model':
             fam = 'vae' if job.model_id.startswith('VAE') else 'gan'
-            epochs = p.vae_epochs if fam == 'vae' else p.gan_epochs
+            epochs = p.models.vae_epochs if fam == 'vae' else p.models.gan_epochs
             return (over + need('model_start'),
-                    need(f'{fam}_epoch') * epochs * p.dataset_size / 1000, 0.0)
+                    need(f'{fam}_epoch') * epochs * p.dataset.size / 1000, 0.0)
         kind = 'policy' if job.kind == 'policy' else job.kind
         up, down = need(f'graph_up/{kind}'), need(f'graph_down/{kind}')
         if job.kind == 'evaluation':
@@ -189,8 +189,8 @@ def job_cost(job: PlannedJob, profile, get: RateGet) -> tuple[float, float, floa
             compute = rate if rate is not None else (
                 need('evaluation_fixed') + need('evaluation_unit') * evaluation_work(p))
         elif job.kind == 'policy':
-            compute = need(f'{job.method}_episode/b{p.em_batch_size}') * (
-                job.iterations * p.em_batch_size)
+            compute = need(f'{job.method}_episode/b{p.em.batch_size}') * (
+                job.iterations * p.em.batch_size)
         else:
             compute = need('showcase')
         return over + up, compute, down

@@ -19,9 +19,10 @@ from typing import Any, Callable, Iterable, Mapping
 
 import numpy as np
 
+from evaluator.settings import EvaluationSettings
 from latent_campaign.graph import Graph
 from latent_campaign.processes import Interrupted
-from latent_campaign.profiles import Profile
+from latent_campaign.profiles import EVALUATE_GOAL_FIELDS
 
 Feedback = Callable[[dict], None]
 
@@ -78,23 +79,22 @@ class CampaignTasks:
                 timeout)
 
     # --- tasks ---------------------------------------------------------------------------
-    def evaluate(self, model_id: str, dataset_path: str, output_dir: str, profile: Profile,
-                 on_feedback: Feedback | None = None) -> dict:
+    def evaluate(self, model_id: str, dataset_path: str, output_dir: str,
+                 settings: EvaluationSettings, on_feedback: Feedback | None = None) -> dict:
         """Score the model ``model_id`` (served by the graph's trajectory_generator) with the
-        evaluation settings of ``profile``; the evaluator writes ``<output_dir>/<model>.json``.
+        evaluation ``settings`` (a profile's ``evaluation``: the fields the goal carries,
+        latent_campaign.profiles.EVALUATE_GOAL_FIELDS); the evaluator writes
+        ``<output_dir>/<model>.json``.
         ``on_feedback({'stage', 'progress'})`` as the evaluator reports; returns
         ``{'result_path', 'samples_published'}`` (the EvaluationSamples messages the evaluator
         published: one per sample record, the sum of its result's ``record_counts``).  Raises
         :class:`GoalFailed` when the evaluator fails."""
         from latent_policy_msgs.action import EvaluateModel
-        p = profile
-        goal = EvaluateModel.Goal(
-            model_id=model_id, seed=p.seed, dataset_path=dataset_path, output_dir=output_dir,
-            gamma=p.gamma, num_interventions=p.num_interventions,
-            samples_per_intervention=p.samples_per_intervention, resamples=p.resamples,
-            permutations=p.permutations, eta=p.eta, l3_anchors=p.l3_anchors,
-            l3_points=p.l3_points, l3_train=p.l3_train, l3_epsilon=p.l3_epsilon,
-            pr_samples=p.pr_samples, pr_k=p.pr_k)
+        carried = {g: getattr(settings, s) for s, g in EVALUATE_GOAL_FIELDS}
+        carried['intervention_range'] = carried['intervention_range'] or 0.0  # 0: by prior
+        carried['measures'] = list(carried['measures'])
+        goal = EvaluateModel.Goal(model_id=model_id, dataset_path=dataset_path,
+                                  output_dir=output_dir, **carried)
         res = self.graph.run_action(self._client('evaluate_model'), goal, feedback=(
             (lambda f: on_feedback({'stage': f.stage, 'progress': float(f.progress)}))
             if on_feedback else None))

@@ -267,23 +267,23 @@ def measured_rates(records: list[dict], profile, per_core: bool = False,
         put(f'graph_down/{kind}', _mean([r['_down'] for r in mine if r['_down'] is not None]))
     for r in rows:
         if r['kind'] == 'dataset':
-            put('dataset_demo', (r['compute_s'], float(p.dataset_size)))
+            put('dataset_demo', (r['compute_s'], float(p.dataset.size)))
     models = [r for r in rows if r['kind'] == 'model']
     put('model_start', _mean([r['startup_s'] + r['teardown_s'] for r in models]))
-    for fam, epochs in (('vae', p.vae_epochs), ('gan', p.gan_epochs)):
+    for fam, epochs in (('vae', p.models.vae_epochs), ('gan', p.models.gan_epochs)):
         spans = [r['compute_s'] for r in models if r['item'].lower().startswith(fam)]
         if spans:
-            put(f'{fam}_epoch', (sum(spans), len(spans) * epochs * p.dataset_size / 1000))
+            put(f'{fam}_epoch', (sum(spans), len(spans) * epochs * p.dataset.size / 1000))
     evals = [r['compute_s'] for r in rows if r['kind'] == 'evaluation']
     put(f'evaluate/{p.name}', _mean(evals))  # ('evaluation/': a whole job, before)
     for stage, method, iterations in (
-            ('policies', 'latent', p.em_iterations),
-            ('baseline', 'baseline', p.baseline_iterations or p.em_iterations),
-            ('faithful_em', 'faithful', p.em_iterations)):
+            ('policies', 'latent', p.em.iterations),
+            ('baseline', 'baseline', p.baseline.iterations or p.em.iterations),
+            ('faithful_em', 'faithful', p.em.iterations)):
         runs = [r['compute_s'] for r in rows if r['stage'] == stage]
         if runs:
-            put(f'{method}_episode/b{p.em_batch_size}',
-                (sum(runs), len(runs) * iterations * p.em_batch_size))
+            put(f'{method}_episode/b{p.em.batch_size}',
+                (sum(runs), len(runs) * iterations * p.em.batch_size))
     put('showcase', _mean([r['compute_s'] for r in rows if r['kind'] == 'showcase']))
     for s, (a, b) in stage_spans(records).items():
         if s in ('analysis', 'report') and b is not None:

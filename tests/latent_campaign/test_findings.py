@@ -189,8 +189,8 @@ def test_label_is_the_max_of_the_seed_averaged_curve(tmp_path):
 
 
 def test_data_efficiency_on_seed_averaged_curves():
-    class P:
-        reward_target, em_iterations, em_batch_size = 0.3, 4, 10
+    from latent_campaign.profiles import TINY, updated
+    P = updated(TINY, {'em.reward_target': 0.3, 'em.iterations': 4, 'em.batch_size': 10})
     rows = [{'model_id': 'VAE1', 'episodes_to_target': 30},
             {'model_id': 'VAE2', 'episodes_to_target': 20}]
     base = [{'mean_rewards': [0.0] * 40, 'episodes': [10 * (i + 1) for i in range(40)]}]

@@ -157,7 +157,7 @@ def test_an_unknown_key_is_named_with_the_valid_ones(override, message):
     ('em.iterations=true', 'em.iterations: expected an integer, got True'),
     ('baseline.enabled=1', 'baseline.enabled: expected true/false, got 1'),
     ('policies.seeds=3', 'policies.seeds: expected a list of an integer, got 3'),
-    ("policies.seeds=[0, 'x']", r"policies.seeds\[1\]: expected an integer"),
+    ("policies.seeds=[0, 'x']", r'policies.seeds\[1\]: expected an integer'),
     ('dataset=3', 'dataset: expected a mapping of size, planner'),
     ('evaluation.intervention_range=abc', 'evaluation.intervention_range: expected a number'),
     ('em.batch_size=1', 'em: batch_size must be >= 2'),

@@ -3,7 +3,6 @@ a job's phases from its events, the rates they give, and the 2-worker schedule t
 overlapping stages as the manifest measures them."""
 from __future__ import annotations
 
-from dataclasses import replace
 import json
 
 import pytest

@@ -56,32 +56,32 @@ class ModelsConfig:
     train_config: str = 'paper'
     """generative_models.grid.PROFILES entry giving epochs, lr, batch size, beta schedule and
     checkpointing."""
-    ids: tuple[str, ...] | None = None
-    """Grid ids (generative_models.grid); None: the train config's models (grid.grid: all 18
+    ids: tuple[str, ...] = ()
+    """Grid ids (generative_models.grid); empty: the train config's models (grid.grid: all 18
     for 'paper' and 'study', grid.QUICK_IDS for 'quick')."""
-    vae_epochs: int | None = None
-    """Epochs of each beta-VAE; None: the train config's."""
-    gan_epochs: int | None = None
-    """Epochs of each InfoGAN; None: the train config's."""
+    vae_epochs: int = 0
+    """Epochs of each beta-VAE; 0: the train config's."""
+    gan_epochs: int = 0
+    """Epochs of each InfoGAN; 0: the train config's."""
 
     def __post_init__(self) -> None:
         if self.train_config not in grid.PROFILES:
             raise ValueError(f'unknown train_config {self.train_config!r}; expected one of '
                              f'{sorted(grid.PROFILES)}')
-        if self.ids is None:
+        if not self.ids:
             try:
                 ids = tuple(s.model_id for s in grid.grid(self.train_config))
             except ValueError as e:
                 raise ValueError(f'ids: train_config {self.train_config!r} names no grid; give '
                                  'the model ids') from e
             object.__setattr__(self, 'ids', ids)
-        if not self.ids or len(set(self.ids)) != len(self.ids):
+        if len(set(self.ids)) != len(self.ids):
             raise ValueError(f'ids must be distinct grid ids, got {list(self.ids)}')
         for model_id in self.ids:
             grid.get_spec(model_id)  # raises naming the grid's ids
         for name, family in (('vae_epochs', grid.FAMILY_VAE),
                              ('gan_epochs', grid.FAMILY_INFOGAN)):
-            if getattr(self, name) is None:
+            if getattr(self, name) == 0:
                 object.__setattr__(self, name,
                                    grid.profile_config(self.train_config, family).epochs)
             if getattr(self, name) < 1:
@@ -90,7 +90,7 @@ class ModelsConfig:
     def epochs(self, model_id: str) -> int:
         """The epochs ``model_id`` trains for (by its grid family)."""
         family = grid.get_spec(model_id).family
-        return int(self.vae_epochs if family == grid.FAMILY_VAE else self.gan_epochs)
+        return self.vae_epochs if family == grid.FAMILY_VAE else self.gan_epochs
 
 
 @dataclass(frozen=True)
@@ -241,7 +241,7 @@ _Dumper.add_representer(list, lambda d, v: d.represent_sequence(
 
 # --- plain data <-> dataclasses ------------------------------------------------------------
 # Keys of a section that a configuration does not set (derived), with the reason.
-_DERIVED = {(EvaluationSettings, 'seed'): 'it is the top-level seed (one seed for the data '
+_DERIVED: dict[tuple[Any, str], str] = {(EvaluationSettings, 'seed'): 'it is the top-level seed (one seed for the data '
                                          'set, the models, the simulator and the evaluation)'}
 
 

@@ -632,7 +632,7 @@ def _replay_md(folder: Path) -> list[str]:
 def _configuration_md(profile) -> list[str]:
     """The resolved configuration the campaign ran with (manifest.json 'config')."""
     return ['## Configuration', '',
-            'The resolved profile (latent_campaign.profiles; the campaign folder\'s '
+            "The resolved profile (latent_campaign.profiles; the campaign folder's "
             '`config.yaml` reproduces it with `campaign --config`):', '',
             '```yaml', profile.to_yaml().rstrip(), '```', '']
 

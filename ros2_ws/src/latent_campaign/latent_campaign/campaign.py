@@ -11,8 +11,8 @@ item inside a stage is skipped when the stage is re-run):
                each (simulator + generator + trainer of its own); bag
                ``bags/policies_<model>_<seed>_<k>`` (episodes, joint states, camera), and the
                stage's best episode as a motion in ``bags/policies_showcase_<k>``
-5. baseline    the trajectory-space baseline (``baseline_iterations``); ``bags/baseline_*``
-6. faithful_em EM with eqs. (5)/(6) as written (em_config 'paper') for ``faithful_seeds``
+5. baseline    the trajectory-space baseline (``baseline.iterations``); ``bags/baseline_*``
+6. faithful_em EM with eqs. (5)/(6) as written (em_config 'paper') for ``faithful_em.seeds``
 7. analysis    Pearson R with p-values and ARD per family and combined (Tables 3, 4, 6),
                the findings and the prediction of the label before training
 8. report      markdown + CSV + PNG in ``report/``
@@ -544,7 +544,7 @@ class Campaign:
 
     def stage_faithful_em(self):
         """The EM configuration of eqs. (5)/(6) as written (em_trainer.em.em_config_overrides
-        'paper') on every model, for the profile's faithful_seeds: does the model ranking
+        'paper') on every model, for the profile's faithful_em.seeds: does the model ranking
         survive the tuned defaults?"""
         if not self.profile.faithful_em.seeds:
             return {'skipped': True}

@@ -241,8 +241,9 @@ _Dumper.add_representer(list, lambda d, v: d.represent_sequence(
 
 # --- plain data <-> dataclasses ------------------------------------------------------------
 # Keys of a section that a configuration does not set (derived), with the reason.
-_DERIVED: dict[tuple[Any, str], str] = {(EvaluationSettings, 'seed'): 'it is the top-level seed (one seed for the data '
-                                         'set, the models, the simulator and the evaluation)'}
+_DERIVED: dict[tuple[Any, str], str] = {
+    (EvaluationSettings, 'seed'): 'it is the top-level seed (one seed for the data set, the '
+                                  'models, the simulator and the evaluation)'}
 
 
 def _keys(cls) -> list[str]:

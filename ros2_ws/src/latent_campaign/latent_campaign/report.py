@@ -460,7 +460,7 @@ def _prediction_md(a: dict) -> str:
 def _faithful_md(a: dict) -> str:
     fe = a.get('faithful_em')
     if not fe:
-        return 'Not run in this profile (faithful_seeds is empty).'
+        return 'Not run in this profile (faithful_em.seeds is empty).'
     if 'error' in fe:
         return f"n/a ({fe['error']})"
     return (f"EM with eqs. (5)/(6) as written (KL weight 1, raw advantage A = r - V(z), no "

@@ -11,7 +11,7 @@ STAGES: tuple[str, ...] = (
     'evaluation',   # every model scored by the evaluator node (DiP/DiR, L3, precision/recall)
     'policies',     # EM policy training for every model x seed through em_trainer nodes
     'baseline',     # the trajectory-space baseline (same optimiser, no generative model)
-    'faithful_em',  # EM as eqs. (5)/(6) are written, for the profile's faithful_seeds
+    'faithful_em',  # EM as eqs. (5)/(6) are written, for the profile's faithful_em.seeds
     'analysis',     # Pearson R, ARD, findings, prediction before training
     'report',       # markdown + CSV + PNG in report/, offline replay of every bag
 )

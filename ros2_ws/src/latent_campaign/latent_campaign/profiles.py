@@ -341,7 +341,11 @@ def profiles_dir() -> Path:
         / 'profiles'
     if installed.is_dir():
         return installed
-    return Path(__file__).resolve().parents[1] / 'config' / 'profiles'
+    source = Path(__file__).resolve().parents[1] / 'config' / 'profiles'
+    if not source.is_dir():
+        raise FileNotFoundError(f'no shipped profiles at {installed} or {source}: run '
+                                'scripts/setup.sh (colcon build) first')
+    return source
 
 
 def profile_names() -> list[str]:

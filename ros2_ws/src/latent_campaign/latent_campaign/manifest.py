@@ -66,8 +66,8 @@ class Manifest:
         m = cls(path, data)
         m.save()
         (folder / CONFIG_FILE).write_text(
-            '# The resolved configuration of this campaign (manifest.json "config"); resume or '
-            'reproduce it with\n#   campaign --config <this file> --output <folder>\n'
+            '# The resolved configuration of this campaign (manifest.json "config").\n'
+            '# Resume or reproduce it: campaign --config <this file> --output <folder>\n'
             + profile.to_yaml())
         return m
 

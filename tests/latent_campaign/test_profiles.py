@@ -266,3 +266,11 @@ def test_every_evaluation_setting_is_a_field_of_the_core():
     assert type(TINY.evaluation) is EvaluationSettings
     keys = set(TINY.to_dict()['evaluation'])
     assert keys == {f.name for f in fields(EvaluationSettings)} - {'seed'}
+
+
+def test_predict_policy_reads_the_evaluation_settings_of_either_manifest_form():
+    from latent_campaign.prediction import settings_from_profile
+    flat = json.loads((ROOT / 'results' / 'study' / 'manifest.json').read_text())['config']
+    assert settings_from_profile(TINY.to_dict()) == TINY.evaluation.to_dict()
+    assert settings_from_profile(flat) == STUDY.evaluation.to_dict()
+    assert EvaluationSettings.from_dict(settings_from_profile(TINY.to_dict())) == TINY.evaluation

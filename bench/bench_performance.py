@@ -8,9 +8,11 @@
         ones (prdc uses a strict `<`: its figures are printed, not compared).
 2. em:  the quick profile's policy run (25 iterations x 48, real simulator, kinematic
         execution, a VAE generator) with the code before the speed-ups (full render per
-        scene, per-minibatch image scaling) and now, back to back: split into reset and render,
-        generation, execution, E-step, M-step, value update and the rest, episodes/s (wall and
-        CPU) and whether the learning curves are bit-identical.
+        scene, per-minibatch image scaling), now (em_config 'tuned') and em_config 'fast',
+        back to back (--em-variants picks): split into reset and render, generation,
+        execution, E-step, M-step, value update and the rest, episodes/s (wall and CPU) and
+        whether reference and now have bit-identical learning curves ('fast' is checked
+        statistically by bench_em_equivalence.py).
 3. gen: seconds per training epoch on 15750 demonstrations per family for torch threads and
         batch sizes (measurement only: training defaults are not changed), and the projected
         sequential wall time of the paper, study and quick profiles at the profiles' batch
@@ -123,6 +125,8 @@ def bench_pr(n: int, repeats: int, naive: bool, threads: int) -> None:
 
 # --- 2. one EM iteration --------------------------------------------------------------------
 
+EM_VARIANTS = ('reference', 'now', 'fast')
+
 class _Clock:
     def __init__(self) -> None:
         self.spent: dict[str, float] = {}
@@ -165,9 +169,10 @@ class _ScaledPerMinibatch:
         return self.pi(images)
 
 
-def _em_runs(iterations: int, batch: int) -> dict:
-    """The reference and the current policy run (each: fresh sim, model and trainer, seed 0),
-    one iteration of each in turn, so that other work on the machine slows both alike.
+def _em_runs(iterations: int, batch: int, variants=EM_VARIANTS) -> dict:
+    """The reference, the current ('tuned') and the 'fast' policy run (each: fresh sim, model
+    and trainer, seed 0), one iteration of each in turn, so that other work on the machine slows
+    them alike.
     Per variant: per-phase seconds, wall and CPU seconds (its iterations only), the curve
     (every IterationLog field but wall_s)."""
     import torch
@@ -179,7 +184,7 @@ def _em_runs(iterations: int, batch: int) -> dict:
     torch.set_num_threads(1)
     real = em.e_step, em.m_step, em.value_update
     runs = {}
-    for name in ('reference', 'now'):
+    for name in variants:
         torch.manual_seed(0)
         model = TrajectoryModel(build_module('vae', 3), {'model_id': 'bench_vae', 'family': 'vae',
                                                           'latent_dim': 3, 'scaler': None}, 'cpu')
@@ -198,9 +203,17 @@ def _em_runs(iterations: int, batch: int) -> dict:
         steps = (clock.wrap('E-step', real[0]), clock.wrap('M-step', m_step),
                  clock.wrap('value', real[2]))
         cfg = em.EMConfig(seed=0, iterations=iterations, batch_size=batch, latent_dim=3,
-                          prior='normal')
+                          prior='normal', **em.em_config_overrides(
+                              em.EM_CONFIG_FAST if name == 'fast' else em.EM_CONFIG_TUNED,
+                              batch))
         runs[name] = {'sim': sim, 'trainer': em.EMTrainer(env, cfg), 'clock': clock,
                       'steps': steps, 'wall': 0.0, 'cpu': 0.0, 'cfg': cfg}
+    # warm-up outside the timing: the kinematic loops' first call loads their compiled code
+    warm = next(iter(runs.values()))['trainer'].env
+    _, z = warm.reset(em.evaluation_seeds(0, 2), False)
+    warm.execute(warm.generate(np.zeros((2, 3), np.float32)), z)
+    for r in runs.values():
+        r['clock'].spent.clear()
     try:
         for _ in range(iterations):
             for r in runs.values():
@@ -221,40 +234,50 @@ def _em_runs(iterations: int, batch: int) -> dict:
     return runs
 
 
-def bench_em(iterations: int, batch: int) -> None:
+def bench_em(iterations: int, batch: int, variants=EM_VARIANTS) -> None:
     """The quick profile's policy run (iterations x batch episodes, a VAE generator, kinematic
-    execution, torch 1 thread) with the code before the speed-ups (reference) and now,
-    iteration by iteration in turn in one process: split, episodes/s (wall and CPU) and the
-    learning curves."""
+    execution, torch 1 thread) with the code before the speed-ups (reference), now ('tuned',
+    the study's path) and the 'fast' em_config, iteration by iteration in turn in one process:
+    split, episodes/s (wall and CPU) and the learning curves."""
     load = os.getloadavg()[0]
-    runs = _em_runs(iterations, batch)
-    ref, now = runs['reference'], runs['now']
-    cfg = now['cfg']
-    print(f'\n== EM policy run, {iterations} iterations x batch {batch}, image {cfg.image_size}, '
-          f'M-step {cfg.m_epochs} epochs over a buffer of up to {cfg.m_buffer_size}, torch 1 '
-          'thread; reference = full render per scene and per-minibatch image scaling; the two '
-          f'runs alternate iterations; load average {load:.2f} at the start, '
-          f'{os.getloadavg()[0]:.2f} at the end')
-    print(f'{"phase":15s} {"reference":>18s} {"now":>18s}')
-    for k in ref['per']:
+    runs = _em_runs(iterations, batch, variants)
+    print(f'\n== EM policy run, {iterations} iterations x batch {batch}, torch 1 thread; '
+          'reference = full render per scene and per-minibatch image scaling, now = '
+          "em_config 'tuned', fast = em_config 'fast'; the runs alternate iterations; load "
+          f'average {load:.2f} at the start, {os.getloadavg()[0]:.2f} at the end')
+    for k, r in runs.items():
+        cfg = r['cfg']
+        print(f'{k:9s}: image {cfg.image_size}, M-step {cfg.m_epochs} epochs of minibatches of '
+              f'{cfg.m_minibatch} over a buffer of up to {cfg.m_buffer_size}')
+    print(f'{"phase":15s} ' + ' '.join(f'{k:>18s}' for k in runs))
+    for k in next(iter(runs.values()))['per']:
         cells = [f'{r["per"][k] / iterations * 1e3:8.1f} ms {r["per"][k] / r["wall"]:6.1%}'
-                 for r in (ref, now)]
-        print(f'{k:15s} {cells[0]} {cells[1]}')
+                 for r in runs.values()]
+        print(f'{k:15s} ' + ' '.join(cells))
     eps = {k: batch * iterations / v['wall'] for k, v in runs.items()}
     eps_cpu = {k: batch * iterations / v['cpu'] for k, v in runs.items()}
-    same = ref['curve'] == now['curve']
     for k, r in runs.items():
         print(f'{k:9s}: {r["wall"]:.1f} s wall ({eps[k]:.1f} episodes/s), {r["cpu"]:.1f} s CPU '
               f'({eps_cpu[k]:.1f} episodes/CPU s)')
-    ratio, ratio_cpu = eps['now'] / eps['reference'], eps_cpu['now'] / eps_cpu['reference']
-    print(f'speed-up {ratio:.2f}x wall, {ratio_cpu:.2f}x CPU; learning curves '
-          f'{"bit-identical" if same else "DIFFERENT"} ({len(now["curve"])} iterations, every '
-          'IterationLog field but wall_s)')
-    record(f'EM policy run {iterations}x{batch} episodes/s', f'{eps["now"]:.1f} /s (reference '
-           f'{eps["reference"]:.1f}; CPU {ratio_cpu:.2f}x)', '>= 2x at an identical curve',
-           ratio, ratio >= 2.0 and same)
-    record(f'EM learning curve {iterations}x{batch} vs reference',
-           'bit-identical' if same else 'different', 'identical', None, same)
+    if 'reference' in runs and 'now' in runs:
+        same = runs['reference']['curve'] == runs['now']['curve']
+        ratio = eps['now'] / eps['reference']
+        ratio_cpu = eps_cpu['now'] / eps_cpu['reference']
+        print(f'now / reference: {ratio:.2f}x wall, {ratio_cpu:.2f}x CPU; learning curves '
+              f'{"bit-identical" if same else "DIFFERENT"} ({len(runs["now"]["curve"])} '
+              'iterations, every IterationLog field but wall_s)')
+        record(f'EM policy run {iterations}x{batch} episodes/s', f'{eps["now"]:.1f} /s '
+               f'(reference {eps["reference"]:.1f}; CPU {ratio_cpu:.2f}x)',
+               '>= 2x at an identical curve', ratio, ratio >= 2.0 and same)
+        record(f'EM learning curve {iterations}x{batch} vs reference',
+               'bit-identical' if same else 'different', 'identical', None, same)
+    if 'now' in runs and 'fast' in runs:
+        ratio, ratio_cpu = eps['fast'] / eps['now'], eps_cpu['fast'] / eps_cpu['now']
+        print(f'fast / now: {ratio:.2f}x wall, {ratio_cpu:.2f}x CPU (curves: '
+              'bench/bench_em_equivalence.py)')
+        record(f"EM 'fast' vs 'tuned' {iterations}x{batch} episodes/s",
+               f'{eps["fast"]:.1f} /s (tuned {eps["now"]:.1f}; CPU {ratio_cpu:.2f}x)',
+               '>= 2x, curves equivalent', ratio, ratio >= 2.0)
 
 
 # --- 3. generative training seconds per epoch -----------------------------------------------
@@ -374,6 +397,7 @@ def main() -> int:
     p.add_argument('--kin-n', type=int, default=100_000)
     p.add_argument('--em-iterations', type=int, default=25)
     p.add_argument('--em-batch', type=int, default=48)
+    p.add_argument('--em-variants', nargs='+', default=list(EM_VARIANTS), choices=EM_VARIANTS)
     p.add_argument('--gen-epochs', type=int, default=3)
     p.add_argument('--gen-threads', type=int, nargs='+', default=[1, 2])
     p.add_argument('--gen-batches', type=int, nargs='+', default=[256, 1024])
@@ -387,7 +411,7 @@ def main() -> int:
     if 'kin' in args.only:
         bench_kin(args.kin_n, args.repeats, 10_000)
     if 'em' in args.only:
-        bench_em(args.em_iterations, args.em_batch)
+        bench_em(args.em_iterations, args.em_batch, tuple(args.em_variants))
     if 'gen' in args.only:
         bench_gen(args.gen_epochs, args.gen_threads, args.gen_batches)
     print(f'load average at the end {os.getloadavg()[0]:.2f}')

@@ -18,7 +18,7 @@ def make_config(method: str, seed: int, iterations: int, batch_size: int, reward
                 latent_dim: int = 3, prior: str = 'normal', overrides: dict | None = None,
                 em_config: str = ''):
     """The EMConfig of one run, shared by this CLI and the em_trainer node; ``em_config``
-    names a configuration of em.em_config_overrides ('tuned' default, 'paper')."""
+    names a configuration of em.em_config_overrides ('' for em.EM_CONFIG_DEFAULT)."""
     from em_trainer.baseline import trajectory_space_config
     from em_trainer.em import (
         INIT_STD_TRAJECTORY,
@@ -43,6 +43,7 @@ def build_config(args, latent_dim: int, prior: str):
 
 
 def main(argv=None) -> int:
+    from em_trainer.em import EM_CONFIG_DEFAULT, EM_CONFIGS
     ap = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
     ap.add_argument('--method', choices=('latent', 'trajectory_space'), default='latent')
     ap.add_argument('--models-dir', help='registry folder (models/<id>/)')
@@ -51,9 +52,11 @@ def main(argv=None) -> int:
     ap.add_argument('--iterations', type=int, default=20)
     ap.add_argument('--batch-size', type=int, default=64)
     ap.add_argument('--reward-target', type=float, default=0.6)
-    ap.add_argument('--em-config', choices=('tuned', 'paper'), default='tuned',
-                    help="'tuned' (defaults tuned on the grid models) or 'paper' (eqs. 5/6 "
-                         'as written: KL weight 1, raw advantage, current-batch M-step)')
+    ap.add_argument('--em-config', choices=EM_CONFIGS, default=EM_CONFIG_DEFAULT,
+                    help="'tuned' (defaults tuned on the grid models; the study's results), "
+                         "'fast' ('tuned' with 32-pixel images and 8 M-step epochs) or "
+                         "'paper' (eqs. 5/6 as written: KL weight 1, raw advantage, "
+                         'current-batch M-step); em_trainer.em.em_config_overrides')
     ap.add_argument('--config', help='JSON object of further EMConfig fields')
     ap.add_argument('--threads', type=int, default=1)
     ap.add_argument('--output', required=True, help='run folder (resumed when it exists)')

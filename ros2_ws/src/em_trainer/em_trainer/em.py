@@ -204,28 +204,44 @@ class EMConfig:
 
 # Named EM configurations (the TrainPolicy goal's ``em_config``, train_policy --em-config).
 EM_CONFIG_TUNED = 'tuned'
+EM_CONFIG_FAST = 'fast'
 EM_CONFIG_PAPER = 'paper'
+EM_CONFIGS = (EM_CONFIG_TUNED, EM_CONFIG_FAST, EM_CONFIG_PAPER)
+# The configuration an empty em_config names (docs/performance.md, "EM iterations").
+EM_CONFIG_DEFAULT = EM_CONFIG_TUNED
+# 'fast': pi_theta's input and M-step epochs (docs/performance.md, bench/bench_em_equivalence.py)
+FAST_IMAGE_SIZE = 32
+FAST_M_EPOCHS = 8
 
 
 def em_config_overrides(name: str, batch_size: int) -> dict[str, Any]:
     """EMConfig field overrides of a named configuration.
 
-    - ``'tuned'`` (default, ``''`` too): the EMConfig defaults, tuned on the grid models of the
-      pybullet task (kl_coef 0.5, standardised advantages, a hard 1-nat E-step trust region,
-      a 512-scene M-step buffer, or the batch when it is larger; bench/bench_em.py).
+    - ``''``: EM_CONFIG_DEFAULT.
+    - ``'tuned'``: the EMConfig defaults, tuned on the grid models of the pybullet task
+      (kl_coef 0.5, standardised advantages, a hard 1-nat E-step trust region, a 512-scene
+      M-step buffer, or the batch when it is larger; bench/bench_em.py).  The study's
+      committed results come from it.
+    - ``'fast'``: 'tuned' with pi_theta on FAST_IMAGE_SIZE (32) pixel images and
+      FAST_M_EPOCHS (8) M-step epochs: fewer and cheaper M-step minibatches, checked against
+      'tuned' by bench/bench_em_equivalence.py (docs/performance.md, "EM iterations").
     - ``'paper'``: eqs. (5) and (6) as written: KL weight 1, raw advantage A = r - V(z), no
       hard trust region (the KL term of eq. (5) is the only one), and an M-step on the
       current batch only (Algorithm 1).
     """
-    if name in ('', EM_CONFIG_TUNED):
+    if name == '':
+        name = EM_CONFIG_DEFAULT
+    if name in (EM_CONFIG_TUNED, EM_CONFIG_FAST):
         # the M-step buffer holds at least the current batch (m_buffer_size >= batch_size)
-        return ({'m_buffer_size': int(batch_size)} if batch_size > TUNED_M_BUFFER_SIZE
-                else {})
+        out: dict[str, Any] = ({'m_buffer_size': int(batch_size)}
+                               if batch_size > TUNED_M_BUFFER_SIZE else {})
+        if name == EM_CONFIG_FAST:
+            out.update(image_size=FAST_IMAGE_SIZE, m_epochs=FAST_M_EPOCHS)
+        return out
     if name == EM_CONFIG_PAPER:
         return {'kl_coef': 1.0, 'normalize_advantages': False, 'e_kl_limit': None,
                 'm_buffer_size': int(batch_size)}
-    raise ValueError(f'unknown em_config {name!r}; expected {EM_CONFIG_TUNED!r} or '
-                     f'{EM_CONFIG_PAPER!r}')
+    raise ValueError(f'unknown em_config {name!r}; expected one of {EM_CONFIGS}')
 
 
 @dataclass

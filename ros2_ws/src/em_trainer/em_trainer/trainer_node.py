@@ -240,10 +240,12 @@ class EMTrainerNode(Node):
               chunks: dict[str, int | None]) -> dict:
         """Algorithm 1's iterations over the graph: every episode published, feedback once per
         iteration, stopping at the next iteration boundary once a cancel is requested."""
+        from em_trainer.em import EM_CONFIG_DEFAULT
         from em_trainer.runs import run_training
         goal = goal_handle.request
         # A run with a non-default EM configuration gets its own id (and campaign folder).
-        suffix = f'_{goal.em_config}_em' if goal.em_config not in ('', 'tuned') else ''
+        suffix = (f'_{goal.em_config}_em' if goal.em_config not in ('', EM_CONFIG_DEFAULT)
+                  else '')
         run_id = f'{model_id or "baseline"}{suffix}/{goal.seed}'
 
         def on_episodes(batch):

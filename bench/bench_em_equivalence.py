@@ -172,7 +172,7 @@ def compare(results: dict, old: str, new: str) -> tuple[bool, list[str]]:
         test = stats.ttest_ind(fig[new]['labels'], fig[old]['labels'], equal_var=False)
         p = float(test.pvalue)
         not_rejected = not p < ALPHA  # nan (identical constant labels) does not reject
-        ok = label_in and auc_in and not_rejected
+        ok = bool(label_in and auc_in and not_rejected)
         ok_all &= ok
         lines.append(f"  {new} label within {old}'s interval: {label_in}; AUC within: "
                      f'{auc_in}; Welch t-test on per-seed labels p = {p:.3f} '

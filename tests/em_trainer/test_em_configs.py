@@ -87,3 +87,33 @@ def test_fast_trains_pi_on_smaller_images_with_fewer_minibatches():
     # and its policy acts on full-size observations (downscaled inside act/evaluate)
     alpha, traj = trainer.act(images=images[:4])
     assert alpha.shape == (4, 3) and np.isfinite(traj).all()
+
+
+def _bench():
+    import importlib.util
+    from pathlib import Path
+    path = Path(__file__).resolve().parents[2] / 'bench' / 'bench_em_equivalence.py'
+    spec = importlib.util.spec_from_file_location('bench_em_equivalence', path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def test_equivalence_verdict_accepts_the_same_and_rejects_a_worse_curve():
+    # the bench's criterion on made-up curves: 5 seeds of a rising curve with seed noise; the
+    # same runs shifted by 0.002 pass, runs 0.15 lower everywhere fail (label, AUC, t-test).
+    # (Two versions equal in law fail the interval checks by chance: about 17% per check.)
+    bench = _bench()
+    base = np.linspace(0.1, 0.5, 25)
+
+    def seeds(shift, noise_seed):
+        r = np.random.default_rng(noise_seed)
+        return {s: base + shift + r.normal(0, 0.03) + r.normal(0, 0.02, 25) for s in range(5)}
+
+    old, worse = seeds(0.0, 1), seeds(-0.15, 3)
+    same = {s: c + 0.002 for s, c in old.items()}
+    for new, expected in ((same, True), (worse, False)):
+        results = {'M': {s: {'old': {'curve': list(old[s])}, 'new': {'curve': list(new[s])}}
+                         for s in range(5)}}
+        ok, lines = bench.compare(results, 'old', 'new')
+        assert ok is expected, '\n'.join(lines)

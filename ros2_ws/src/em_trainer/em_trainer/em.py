@@ -223,8 +223,9 @@ def em_config_overrides(name: str, batch_size: int) -> dict[str, Any]:
       M-step buffer, or the batch when it is larger; bench/bench_em.py).  The study's
       committed results come from it.
     - ``'fast'``: 'tuned' with pi_theta on FAST_IMAGE_SIZE (32) pixel images and
-      FAST_M_EPOCHS (8) M-step epochs: fewer and cheaper M-step minibatches, checked against
-      'tuned' by bench/bench_em_equivalence.py (docs/performance.md, "EM iterations").
+      FAST_M_EPOCHS (8) M-step epochs: fewer and cheaper M-step minibatches, 2.7-2.8x the
+      episodes per second, but NOT equivalent to 'tuned' by bench/bench_em_equivalence.py
+      (lower labels on VAE5 and GAN5; docs/performance.md, "EM iterations"): not a default.
     - ``'paper'``: eqs. (5) and (6) as written: KL weight 1, raw advantage A = r - V(z), no
       hard trust region (the KL term of eq. (5) is the only one), and an M-step on the
       current batch only (Algorithm 1).

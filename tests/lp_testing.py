@@ -4,6 +4,7 @@ from __future__ import annotations
 import json
 import os
 from pathlib import Path
+import re
 import time
 
 from latent_campaign import processes
@@ -104,3 +105,52 @@ class RosClient:
             self.node.destroy_node()
         finally:
             self.rclpy.try_shutdown(context=self.context)
+
+
+def lifecycle_manager(launch, namespace: str, nodes, autostart: bool = False, **params):
+    """A lifecycle_manager process (the ``launch`` fixture) managing ``nodes`` in
+    ``namespace``."""
+    from latent_policy_lifecycle import lifecycle as lc
+    return launch(lc.PACKAGE, lc.MANAGER, namespace=namespace,
+                  params={**lc.manager_parameters(nodes, autostart), **params})
+
+
+def lifecycle_manager_clients(ros_client: RosClient, namespace: str):
+    """(manage_nodes, is_active) clients of the manager in ``namespace``."""
+    from std_srvs.srv import Trigger
+
+    from latent_policy_msgs.srv import ManageLifecycleNodes
+    base = f'{namespace}/lifecycle_manager'
+    return (ros_client.node.create_client(ManageLifecycleNodes, f'{base}/manage_nodes'),
+            ros_client.node.create_client(Trigger, f'{base}/is_active'))
+
+
+def lifecycle_command(ros_client: RosClient, manage, command: int, timeout: float = 300.0):
+    """The manager's answer to one ManageLifecycleNodes command."""
+    from latent_policy_msgs.srv import ManageLifecycleNodes
+    return ros_client.call(manage, ManageLifecycleNodes.Request(command=command), timeout)
+
+
+def subscribe_diagnostics(ros_client: RosClient, into: list) -> None:
+    """Every DiagnosticStatus on /diagnostics appended to ``into``."""
+    from diagnostic_msgs.msg import DiagnosticArray
+
+    from latent_policy_common.managed import DIAGNOSTICS_QOS
+    ros_client.node.create_subscription(DiagnosticArray, '/diagnostics',
+                                        lambda m: into.extend(m.status), DIAGNOSTICS_QOS)
+
+
+_TRANSITION_LINE = re.compile(r'\[(\d+\.\d+)\] \[[^\]]*\]: (configure|activate|deactivate|'
+                              r'cleanup|shutdown): \w+ -> \w+')
+
+
+def logged_transitions(logs: dict[str, Path]) -> list[tuple[str, str]]:
+    """(node, transition) from each node's own log (``{node: log file}``; ManagedNode logs
+    every transition it makes), in the order of their time stamps: the order the transitions
+    really happened in (one host clock), which the arrival order of their transition events at
+    a subscriber need not be."""
+    seen = []
+    for node, path in logs.items():
+        for m in _TRANSITION_LINE.finditer(Path(path).read_text()):
+            seen.append((float(m.group(1)), node, m.group(2)))
+    return [(n, t) for _, n, t in sorted(seen)]

@@ -13,10 +13,11 @@ import pytest
 ROOT = Path(__file__).resolve().parents[2]
 SRC = ROOT / 'ros2_ws' / 'src'
 # Modules allowed to import rclpy: the nodes, their rclpy plumbing, the console entry point
-# that brings a graph up (deploy), and the campaign's graph client (its node graph and the
-# tasks over it; package/module, as the names are common ones).
+# that brings a graph up (deploy), the campaign's graph client (its node graph and the tasks
+# over it) and the lifecycle manager's client (package/module, as the names are common ones).
 ROS_MODULES = {'node_runtime.py', 'managed.py', 'peers.py', 'deploy.py'}
-ROS_PACKAGE_MODULES = {'latent_campaign/graph.py', 'latent_campaign/tasks.py'}
+ROS_PACKAGE_MODULES = {'latent_campaign/graph.py', 'latent_campaign/tasks.py',
+                       'latent_policy_lifecycle/manager_client.py'}
 NODE_PLUMBING = ('node_runtime', 'managed', 'peers')
 SKIP_PACKAGES = {'latent_policy_msgs'}
 # The campaign's orchestration: it runs graphs only through latent_campaign.tasks, so it never
@@ -49,7 +50,8 @@ def _core_modules() -> list[Path]:
 
 def test_there_are_cores_to_check():
     names = {p.name for p in _core_modules()}
-    assert {'em.py', 'pipeline.py', 'training.py', 'simulator.py', 'offline.py'} <= names
+    assert {'em.py', 'pipeline.py', 'training.py', 'simulator.py', 'offline.py',
+            'lifecycle.py'} <= names
 
 
 @pytest.mark.parametrize('path', _core_modules(), ids=lambda p: f'{p.parts[-2]}/{p.name}')

@@ -23,6 +23,7 @@
   <exec_depend>generative_models</exec_depend>
   <exec_depend>em_trainer</exec_depend>
   <exec_depend>evaluator</exec_depend>
+  <exec_depend>latent_policy_lifecycle</exec_depend>
 
   <test_depend>python3-pytest</test_depend>
 

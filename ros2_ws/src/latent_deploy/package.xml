@@ -23,6 +23,7 @@
   <exec_depend>generative_models</exec_depend>
   <exec_depend>yumi_sim_bridge</exec_depend>
   <exec_depend>latent_campaign</exec_depend>
+  <exec_depend>latent_policy_lifecycle</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-torch</exec_depend>
   <exec_depend>python3-opencv</exec_depend>

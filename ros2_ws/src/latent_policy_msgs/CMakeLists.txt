@@ -21,6 +21,7 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   "srv/ExecuteTrajectories.srv"
   "srv/GenerateTrajectories.srv"
   "srv/SelectModel.srv"
+  "srv/ManageLifecycleNodes.srv"
   "action/TrainPolicy.action"
   "action/EvaluateModel.action"
   "action/PickObject.action"

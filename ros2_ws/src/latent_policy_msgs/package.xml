@@ -5,7 +5,8 @@
   <version>0.1.0</version>
   <description>Messages, services and actions of the latent-policy graph: scene reset, batched
     trajectory execution and generation, episodes, evaluation samples, metrics, policy training
-    and model evaluation actions, the deployed policy's pick action and scene outcome.</description>
+    and model evaluation actions, the deployed policy's pick action and scene outcome, and the
+    lifecycle manager's command service.</description>
   <maintainer email="dev@latent-policy.invalid">latent-policy developers</maintainer>
   <license>MIT</license>
 

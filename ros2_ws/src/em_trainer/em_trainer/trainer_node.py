@@ -24,6 +24,13 @@ batch size up to the limit is served; an observation larger than ``max_batch_pix
 refused at the goal naming it.  The tuned EM's M-step buffer is max(512, batch_size) scenes.
 Writable parameters (applied at run time): peer_timeout, publish_images; the others are
 read-only.
+
+Managed node (latent_policy_common.managed): configure checks ``results_root`` (a folder that
+cannot be written fails it, naming the parameter), activate serves goals, a goal sent while the
+node is not active is rejected (the reason is logged and on /diagnostics), a run going when the
+node is deactivated runs to its end (its episodes are published only while active);
+``autostart`` (default true) configures and activates at start-up, ``autostart:=false`` leaves
+that to a lifecycle_manager.
 """
 from __future__ import annotations
 
@@ -31,12 +38,12 @@ import math
 from pathlib import Path
 import time
 
-from rclpy.node import Node
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from em_trainer.cli import make_config
 from latent_policy_common import contracts
 from latent_policy_common import conversions as cv
+from latent_policy_common.managed import ManagedNode, run_managed_node
 from latent_policy_common.node_runtime import (
     OneGoalAtATime,
     check_writable_dir,
@@ -45,7 +52,6 @@ from latent_policy_common.node_runtime import (
     finish_goal,
     forward_logging,
     live_parameters,
-    run_node,
 )
 from latent_policy_common.peers import (
     GeneratorPeer,
@@ -128,7 +134,9 @@ def episode_messages(batch, run_id: str, model_id: str, seed: int, stamp, with_i
         yield ep
 
 
-class EMTrainerNode(Node):
+class EMTrainerNode(ManagedNode):
+
+    task = 'policy training'
 
     def __init__(self):
         super().__init__('em_trainer')
@@ -169,6 +177,16 @@ class EMTrainerNode(Node):
 
     def set_timeout(self, seconds: float) -> None:
         self.simulator.timeout = self.generator.timeout = float(seconds)
+
+    def load(self) -> None:
+        """Configure: a ``results_root`` given by parameter must be usable (else configure
+        fails with the reason)."""
+        if self.results_root:
+            check_writable_dir(Path(self.results_root), 'results_root')
+
+    def diagnostic_values(self) -> dict:
+        return {'running': str(self.server.lock.locked()).lower(),
+                'results_root': self.results_root}
 
     def check_output_dir(self, output_dir: str):
         """The run folder, resolved and checked; ValueError with the reason."""
@@ -313,7 +331,7 @@ class EMTrainerNode(Node):
 
 
 def main(args=None) -> None:
-    run_node(EMTrainerNode, args=args)
+    run_managed_node(EMTrainerNode, args=args)
 
 
 if __name__ == '__main__':

@@ -28,6 +28,12 @@ the folder opened again at write time one component at a time without following 
 (files.write_in_folder): a component swapped for a symbolic link during the evaluation is
 refused (STATUS_INVALID_GOAL, nothing written).
 Writable parameters (applied at run time): batch_size, peer_timeout; the others are read-only.
+
+Managed node (latent_policy_common.managed): configure checks ``results_root`` / ``results_dir``
+(a folder that cannot be written fails it, naming the parameter), activate serves goals, a goal
+sent while the node is not active is rejected (the reason is logged and on /diagnostics), a goal
+running when the node is deactivated runs to its end; ``autostart`` (default true) configures and
+activates at start-up, ``autostart:=false`` leaves that to a lifecycle_manager.
 """
 from __future__ import annotations
 
@@ -38,13 +44,13 @@ from typing import Any
 import uuid
 
 import numpy as np
-from rclpy.node import Node
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from evaluator import metrics as M
 from evaluator.ros_conversions import metrics_msg, record_to_msg
 from latent_policy_common.dataset import load_dataset
 from latent_policy_common.files import UnsafeFolderError, json_bytes, write_in_folder
+from latent_policy_common.managed import ManagedNode, run_managed_node
 from latent_policy_common.node_runtime import (
     OneGoalAtATime,
     check_writable_dir,
@@ -52,7 +58,6 @@ from latent_policy_common.node_runtime import (
     declare,
     finish_goal,
     live_parameters,
-    run_node,
 )
 from latent_policy_common.peers import (
     GeneratorPeer,
@@ -113,7 +118,9 @@ def settings_from_goal(goal) -> M.EvaluationSettings:
     return replace(base, **kw)
 
 
-class EvaluatorNode(Node):
+class EvaluatorNode(ManagedNode):
+
+    task = 'model evaluation'
 
     def __init__(self):
         super().__init__('evaluator')
@@ -155,6 +162,23 @@ class EvaluatorNode(Node):
 
     def set_timeout(self, seconds: float) -> None:
         self.generator.timeout = self.simulator.timeout = float(seconds)
+
+    # --- lifecycle ------------------------------------------------------------------------
+    def load(self) -> None:
+        """Configure: a results folder given by parameter must be usable (else configure
+        fails with the reason)."""
+        if self.results_root:
+            check_writable_dir(Path(self.results_root), 'results_root')
+        if self.results_dir:
+            check_writable_dir(confined_path(self.results_dir, self.results_root or None,
+                                             'results_dir'), 'results_dir')
+
+    def unload(self) -> None:
+        self._datasets = {}
+
+    def diagnostic_values(self) -> dict:
+        return {'running': str(self.server.lock.locked()).lower(),
+                'results_root': self.results_root, 'results_dir': self.results_dir}
 
     def check_limits(self, settings: M.EvaluationSettings) -> None:
         """ValueError naming the limit when a goal asks for more than the node allows."""
@@ -312,7 +336,7 @@ class _Refused(Exception):
 
 
 def main(args=None) -> None:
-    run_node(EvaluatorNode, args=args)
+    run_managed_node(EvaluatorNode, args=args)
 
 
 if __name__ == '__main__':

@@ -12,7 +12,8 @@ the jobs it depends on) and outputs (files in the campaign folder plus a small d
 - :func:`showcase_job`    a stage's best episode executed as a motion on a simulator
 
 A job that needs a graph starts its own node processes on its worker (``yumi_sim``,
-``trajectory_generator``, ``evaluator`` / ``em_trainer`` and a ``bag_recorder``) under the
+``trajectory_generator``, ``evaluator`` / ``em_trainer``, a ``lifecycle_manager`` that brings
+those managed nodes up in that order and down in reverse, and a ``bag_recorder``) under the
 namespace ``/<campaign>/<job>`` on a ROS_DOMAIN_ID of its own (:func:`domain_slot`), with
 LOCALHOST discovery; its bag is ``bags/<stage>_<item>_<k>`` (k: the attempt) in the campaign
 folder.  Progress goes to the client as Dask events (:func:`emit`); a stop request of the client
@@ -22,6 +23,7 @@ from __future__ import annotations
 
 from contextlib import contextmanager
 from dataclasses import dataclass
+import logging
 import os
 from pathlib import Path
 import subprocess
@@ -37,11 +39,14 @@ from latent_campaign.processes import (
 )
 from latent_campaign.profiles import Profile
 from latent_policy_common.files import read_json, write_json
+from latent_policy_lifecycle import lifecycle
 
 EVAL_TOPICS = ('evaluation_samples', 'metrics', 'model_info')
 POLICY_TOPICS = ('episodes', 'joint_states', 'camera/image_raw', 'camera/camera_info',
                  'model_info')
 SHOWCASE_TOPICS = ('joint_states', 'camera/image_raw', 'camera/camera_info')
+
+log = logging.getLogger(__name__)
 
 
 class JobError(RuntimeError):
@@ -273,22 +278,28 @@ def job_graph(ctx: JobContext, job: str, stop: JobStop, nodes: tuple[str, ...],
     """A graph of its own for one job: the nodes in ``nodes`` (of 'yumi_sim',
     'trajectory_generator', 'evaluator', 'em_trainer') on a domain id of its own, namespace
     /<campaign>/<job>; node logs in logs/<job>/; with ``topics``, a bag recorder of them into a
-    fresh bags/<job>_<k>, started with the nodes (:func:`recording`).  Yields its
-    :class:`CampaignTasks`.  Stopped (SIGINT, SIGKILL after the grace period) when the job
-    ends, however it ends."""
+    fresh bags/<job>_<k>, started with the nodes (:func:`recording`).  The nodes are managed
+    (``autostart:=false``): the graph's ``lifecycle_manager`` configures, then activates, them
+    in ``nodes`` order before the :class:`CampaignTasks` is yielded (a refused transition is a
+    JobError naming the node), and shuts them down in reverse order when the job's body ends
+    normally.  Stopped (SIGINT, SIGKILL after the grace period) when the job ends, however it
+    ends."""
     from latent_campaign.graph import Graph
-    from latent_campaign.tasks import CampaignTasks
+    from latent_campaign.tasks import CampaignTasks, GoalFailed
     p = ctx.profile
     results = {'results_root': ctx.folder}
+    managed = {'autostart': False}  # brought up by the graph's lifecycle_manager
     specs: dict[str, tuple[str, str, dict, Path | None]] = {
         'yumi_sim': ('yumi_sim_bridge', 'yumi_sim',
-                     {'execution_mode': p.execution_mode, 'seed': p.seed},
+                     {**managed, 'execution_mode': p.execution_mode, 'seed': p.seed},
                      share_file('yumi_sim_bridge', 'config/yumi_sim.yaml')),
         'trajectory_generator': ('generative_models', 'trajectory_generator',
-                                 {'models_dir': str(ctx.root / 'models'),
+                                 {**managed, 'models_dir': str(ctx.root / 'models'),
                                   'device': ctx.device}, None),
-        'evaluator': ('evaluator', 'evaluator', {**results, 'overwrite_results': True}, None),
-        'em_trainer': ('em_trainer', 'em_trainer', {'device': ctx.device, **results}, None),
+        'evaluator': ('evaluator', 'evaluator',
+                      {**managed, **results, 'overwrite_results': True}, None),
+        'em_trainer': ('em_trainer', 'em_trainer',
+                       {**managed, 'device': ctx.device, **results}, None),
     }
     with domain_slot(ctx.domain_base) as (dom, fd):
         emit(ctx, ev='domain', job=job, domain_id=dom, host=os.uname().nodename,
@@ -299,10 +310,20 @@ def job_graph(ctx: JobContext, job: str, stop: JobStop, nodes: tuple[str, ...],
             for n in nodes:
                 pkg, exe, params, pfile = specs[n]
                 g.add(n, pkg, exe, params, params_file=pfile)
+            g.add(lifecycle.MANAGER, lifecycle.PACKAGE, lifecycle.MANAGER,
+                  lifecycle.manager_parameters(nodes, autostart=False))
             tasks = CampaignTasks(g, grace=stop.grace)
             if topics:
                 tasks.start_recorder(new_bag(ctx.root, job), topics)
+            try:
+                tasks.lifecycle_up()
+            except GoalFailed as e:
+                raise JobError(f'{job}: {e.message}') from e
             yield tasks
+            try:  # (not after a failure or a stop: those close the graph at once)
+                tasks.lifecycle_down()
+            except GoalFailed as e:  # the job's outputs are written: its graph just closes
+                log.warning('%s: lifecycle shutdown: %s', job, e.message)
         finally:
             t1, closing = time.monotonic(), time.time()
             g.close()

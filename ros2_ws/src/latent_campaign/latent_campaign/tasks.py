@@ -6,6 +6,8 @@ goals and requests, and answers in plain Python (dicts, floats, :class:`GoalFail
 - :meth:`CampaignTasks.evaluate`       EvaluateModel on the ``evaluator`` node (Section 4)
 - :meth:`CampaignTasks.train_policy`   TrainPolicy on the ``em_trainer`` node (Algorithm 1)
 - :meth:`CampaignTasks.showcase`       one episode replayed as a motion on ``yumi_sim``
+- :meth:`CampaignTasks.lifecycle_up` / :meth:`~CampaignTasks.lifecycle_down`   the graph's
+  managed nodes through its ``lifecycle_manager`` (ordered start-up, reverse shutdown)
 - :meth:`CampaignTasks.record` / :meth:`~CampaignTasks.flush_recorder` /
   :meth:`~CampaignTasks.stop_recording`   the graph's ``bag_recorder``
 """
@@ -27,6 +29,8 @@ Feedback = Callable[[dict], None]
 
 # The task names of :meth:`CampaignTasks.wait_until_ready` and :attr:`GoalFailed.task`.
 EVALUATE, TRAIN_POLICY, SHOWCASE = 'evaluate', 'train_policy', 'showcase'
+LIFECYCLE = 'lifecycle'  # GoalFailed.task of a refused transition (status LIFECYCLE_REFUSED)
+LIFECYCLE_REFUSED = -1  # no interface status: ManageLifecycleNodes answers success or not
 
 
 class GoalFailed(RuntimeError):
@@ -76,6 +80,31 @@ class CampaignTasks:
             self.graph.wait_for_action(
                 self._client({EVALUATE: 'evaluate_model', TRAIN_POLICY: 'train_policy'}[task]),
                 timeout)
+
+    # --- lifecycle -----------------------------------------------------------------------
+    def _lifecycle(self, command: str, timeout: float) -> list[str]:
+        from latent_policy_lifecycle.manager_client import LifecycleError, LifecycleManagerClient
+        g = self.graph
+        if 'lifecycle' not in self._clients:
+            self._clients['lifecycle'] = LifecycleManagerClient(g.node)
+        client = self._clients['lifecycle']
+        client.wait_for_manager(timeout, poll=g.check_alive)
+        try:
+            return getattr(client, command)(timeout=timeout, poll=g.check_alive).transitions
+        except LifecycleError as e:
+            raise GoalFailed(LIFECYCLE, LIFECYCLE_REFUSED, str(e)) from e
+
+    def lifecycle_up(self, timeout: float = 300.0) -> list[str]:
+        """Configure, then activate, the graph's managed nodes in order (its
+        ``lifecycle_manager``'s STARTUP); the transitions made.  Raises :class:`GoalFailed`
+        (task LIFECYCLE) naming the node that refused; a node that exits or a stop request ends
+        the wait (``Graph.check_alive``)."""
+        return self._lifecycle('startup', timeout)
+
+    def lifecycle_down(self, timeout: float = 60.0) -> list[str]:
+        """Deactivate, clean up and shut down the managed nodes in reverse order; the
+        transitions made (GoalFailed as :meth:`lifecycle_up`)."""
+        return self._lifecycle('shutdown', timeout)
 
     # --- tasks ---------------------------------------------------------------------------
     def evaluate(self, model_id: str, dataset_path: str, output_dir: str, profile: Profile,

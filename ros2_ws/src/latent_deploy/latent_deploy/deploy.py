@@ -5,17 +5,19 @@
 
 1. exports the policy bundle (``export_policy``) unless ``--bundle`` is given;
 2. starts ``yumi_sim``, ``trajectory_generator`` (serving the bundle's generator),
-   ``visuomotor_policy`` and a ``bag_recorder`` as separate processes from their installed
-   executables, in namespace /deploy on a domain of their own (LOCALHOST discovery), the managed
-   nodes with ``autostart:=false``;
-3. brings the managed nodes up through their ``~/change_state`` services (configure, activate);
+   ``visuomotor_policy``, a ``lifecycle_manager`` and a ``bag_recorder`` as separate processes
+   from their installed executables, in namespace /deploy on a domain of their own (LOCALHOST
+   discovery), the managed nodes with ``autostart:=false``;
+3. brings the managed nodes up through the lifecycle_manager (STARTUP: configure all, then
+   activate all, in that order; a refusal stops deploy naming the node);
 4. runs the trials: one PickObject goal per held-out scene seed (em_trainer's evaluation seed
    stream, disjoint from the training scenes), the policy's mean action unless ``--sample``;
    a trial whose pick ends in an error (e.g. the simulator died) is reported as lost, and when a
    node process has exited the remaining trials are not run;
 5. (kinematic mode, mean actions) the trainer's in-process evaluation of the same policy on the
    same seeds (EMTrainer.evaluate over the cores), for the reward comparison and throughput;
-6. deactivates, cleans up and stops the graph; renders the first trials as the camera sees them.
+6. shuts the managed nodes down through the manager (deactivate, cleanup, shutdown in reverse
+   order) and stops the graph; renders the first trials as the camera sees them.
 
 The output folder (never overwritten) holds ``summary.json`` (success rate and mean reward with
 Wilson 95% intervals, lost trials, the in-process comparison, throughput, median latencies),
@@ -37,9 +39,10 @@ import zlib
 import numpy as np
 
 from latent_policy_common.files import write_json
+from latent_policy_lifecycle import lifecycle
 
 NAMESPACE = '/deploy'
-MANAGED = ('yumi_sim', 'trajectory_generator', 'visuomotor_policy')
+MANAGED = ('yumi_sim', 'trajectory_generator', 'visuomotor_policy')  # in start-up order
 BAG_TOPICS = ('camera/image_raw', 'camera/camera_info', 'right_arm_controller/joint_trajectory',
               'joint_states', 'scene_outcome', '/diagnostics')
 STATUS_NAMES = {0: 'OK', 1: 'INVALID_GOAL', 2: 'NOT_ACTIVE', 3: 'BUSY', 4: 'BAD_IMAGE',
@@ -57,15 +60,14 @@ class DeployedGraph:
     picks; callers never build goals or touch rclpy."""
 
     def __init__(self, graph):
-        from lifecycle_msgs.srv import ChangeState, GetState
         from rclpy.qos import QoSProfile, ReliabilityPolicy
         from sensor_msgs.msg import JointState
 
+        from latent_policy_lifecycle.manager_client import LifecycleManagerClient
         from latent_policy_msgs.action import PickObject
         self.g, self.PickObject = graph, PickObject
         node = graph.node
-        self.change = {n: node.create_client(ChangeState, f'{n}/change_state') for n in MANAGED}
-        self.get = {n: node.create_client(GetState, f'{n}/get_state') for n in MANAGED}
+        self.lifecycle = LifecycleManagerClient(node)
         self.pick_client = graph.action_client(PickObject, 'pick')  # rclpy#1123-safe
         self.lock = threading.Lock()
         self.motion: list[np.ndarray] = []
@@ -83,29 +85,31 @@ class DeployedGraph:
         return np.array(out)
 
     def wait_ready(self, timeout: float = 90.0) -> None:
-        for n in MANAGED:
-            self.g.wait_for_service(self.change[n], timeout)
-            self.g.wait_for_service(self.get[n], timeout)
+        self.lifecycle.wait_for_manager(timeout, poll=self.g.check_alive)
         self.g.wait_for_action(self.pick_client, timeout)
 
-    def state(self, node: str) -> str:
-        from lifecycle_msgs.srv import GetState
-        return self.g.call(self.get[node], GetState.Request(), timeout=30.0).current_state.label
+    def _lifecycle(self, command) -> None:
+        """One command to the graph's lifecycle_manager; each transition it made is said; a
+        refusal raises naming the node and its log."""
+        from latent_policy_lifecycle.manager_client import LifecycleError
+        try:
+            out = command(poll=self.g.check_alive)
+        except LifecycleError as e:
+            for line in e.outcome.transitions:
+                say(line)
+            node = e.outcome.failed_node
+            raise RuntimeError(f'{e} (see {self.g.log_dir / (node + ".log")})') from e
+        for line in out.transitions:
+            say(line)
 
-    def transition(self, node: str, label: str) -> str:
-        """Trigger a transition by label ('configure', 'activate', ...); the new state."""
-        from lifecycle_msgs.msg import Transition
-        from lifecycle_msgs.srv import ChangeState
-        before = self.state(node)
-        ok = self.g.call(self.change[node], ChangeState.Request(
-            transition=Transition(label=label)), timeout=120.0,
-            resend_after=None).success  # a transition is not idempotent
-        after = self.state(node)
-        say(f'{node}: {before} --{label}--> {after}')
-        if not ok:
-            raise RuntimeError(f'{node}: transition {label} failed in state {before} (see '
-                               f'{self.g.log_dir / (node + ".log")})')
-        return after
+    def startup(self) -> None:
+        """Configure, then activate, the managed nodes in MANAGED order (the manager's
+        STARTUP)."""
+        self._lifecycle(self.lifecycle.startup)
+
+    def shutdown(self) -> None:
+        """Deactivate, clean up and shut down the managed nodes in reverse order."""
+        self._lifecycle(self.lifecycle.shutdown)
 
     def pick(self, seed: int, sample: bool, sample_seed: int, timeout: float):
         """One pick after resetting the scene of ``seed``: the PickObject result, or None when
@@ -265,6 +269,10 @@ def bring_up(g, args, bundle, bundle_dir: Path, out: Path, timeout: float) -> De
         'model': bundle.model_id})
     g.add('visuomotor_policy', 'latent_deploy', 'visuomotor_policy', {
         **managed, 'bundle': str(bundle_dir.resolve()), 'pick_timeout': timeout})
+    # The manager brings MANAGED up and down on deploy's commands (its autostart off: the
+    # answer to STARTUP says what was done, or which node refused).
+    g.add(lifecycle.MANAGER, lifecycle.PACKAGE, lifecycle.MANAGER,
+          lifecycle.manager_parameters(MANAGED, autostart=False))
     g.add('bag_recorder', 'latent_campaign', 'bag_recorder', {
         'bag_path': str((out / 'bag').resolve()), 'split_seconds': 2.0,
         'topics': '[' + ','.join(BAG_TOPICS) + ']'})
@@ -273,9 +281,7 @@ def bring_up(g, args, bundle, bundle_dir: Path, out: Path, timeout: float) -> De
     say(f'graph: {", ".join(g.procs)} (ROS_DOMAIN_ID {g.domain_id}, namespace {NAMESPACE})')
     dg = DeployedGraph(g)
     dg.wait_ready()
-    for label in ('configure', 'activate'):
-        for n in MANAGED:
-            dg.transition(n, label)
+    dg.startup()
     wait_for_recorder(g, BAG_TOPICS)
     return dg
 
@@ -399,9 +405,7 @@ def main(argv=None) -> int:
         # completed trial before the graph stops (as the campaign's jobs do).
         catch_up_recorder(g, 'scene_outcome', len(done), timeout=30.0)
         if not summary['lost']:
-            for label in ('deactivate', 'cleanup'):
-                for n in reversed(MANAGED):
-                    dg.transition(n, label)
+            dg.shutdown()
     finally:
         g.close()
     if args.mode == 'kinematic' and not args.sample and not args.no_compare and records:

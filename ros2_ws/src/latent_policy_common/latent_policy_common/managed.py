@@ -16,9 +16,12 @@
   was a plain node before behaves exactly as before (the campaign starts nodes and expects them
   serving).  A failed autostart configure raises, so the process exits with the reason, as a
   bad start-up configuration always did.  ``autostart:=false`` leaves the node unconfigured for
-  a launcher (``deploy``) to drive through ``~/change_state``.
+  a ``lifecycle_manager`` (latent_policy_lifecycle; deploy and the campaign's job graphs start
+  one) to drive through ``~/change_state``.
 * Diagnostics: one diagnostic_msgs/DiagnosticStatus on ``/diagnostics`` at ``diagnostics_rate``
-  (1 Hz), in every state, named ``<node>: <task>``, with ``hardware_id``, the level of
+  (1 Hz), in every state and during transitions (a callback group of its own: it is the
+  heartbeat the lifecycle_manager listens to, latent_policy_lifecycle), named
+  ``<node>: <task>``, with ``hardware_id``, the level of
   :class:`latent_policy_common.health.Health` and key/values (lifecycle state, counters,
   latencies, and ``diagnostic_values()`` of the node).
 """
@@ -29,6 +32,7 @@ import traceback
 from typing import Callable
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
@@ -72,8 +76,9 @@ class ManagedNode(LifecycleNode):
                              read_only=True))
         self._diag_pub = Node.create_publisher(self, DiagnosticArray, DIAGNOSTICS_TOPIC,
                                                DIAGNOSTICS_QOS)
-        if rate > 0:
-            Node.create_timer(self, 1.0 / rate, self.publish_diagnostics)
+        if rate > 0:  # in a group of its own: the heartbeat goes on during a long transition
+            Node.create_timer(self, 1.0 / rate, self.publish_diagnostics,
+                              callback_group=MutuallyExclusiveCallbackGroup())
         self._managed_ready = True
 
     # --- lifecycle --------------------------------------------------------------------------

@@ -15,7 +15,8 @@
 - ``confined_path(path, root, what)``: a request's path resolved and confined to a root folder;
 - ``forward_logging(node, name)``: a core's stdlib logger into the node's log (run_node does
   it for the node's own package and latent_policy_common);
-- ``OneGoalAtATime``: an action server that runs one goal at a time (others are rejected),
+- ``OneGoalAtATime``: an action server that runs one goal at a time (others are rejected, and
+  every goal while a managed node is not active),
   accepts cancels, ends a goal whose callback raised with STATUS_INTERNAL_ERROR and the reason
   (never the silent abort rclpy would report as status 0), and ``finish_goal`` that ends a
   goal with a status and a logged message;
@@ -200,7 +201,9 @@ def guarded(node: Node, handler: Callable) -> Callable:
 
 
 class OneGoalAtATime:
-    """An ActionServer whose goals run one at a time in ``execute(goal_handle)``."""
+    """An ActionServer whose goals run one at a time in ``execute(goal_handle)``; on a managed
+    node (latent_policy_common.managed) a goal is rejected, with the reason logged and counted,
+    unless the node is active (as nav2's servers reject goals while inactive)."""
 
     def __init__(self, node: Node, action_type, name: str, execute: Callable, what: str):
         from rclpy.action import ActionServer, CancelResponse, GoalResponse
@@ -209,6 +212,11 @@ class OneGoalAtATime:
         self.lock = threading.Lock()
 
         def on_goal(_goal):
+            if not getattr(node, 'active', True):  # a managed node that is not active
+                reason = node.not_active_reason()  # type: ignore[attr-defined]
+                node.health.record_refused(reason)  # type: ignore[attr-defined]
+                node.get_logger().warning(f'rejecting goal: {reason}')
+                return GoalResponse.REJECT
             if self.lock.locked():
                 node.get_logger().warning(f'rejecting goal: {what} is already running')
                 return GoalResponse.REJECT

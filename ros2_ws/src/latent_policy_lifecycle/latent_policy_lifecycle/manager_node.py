@@ -166,13 +166,16 @@ class LifecycleManagerNode(Node):
         request = ChangeState.Request(transition=Transition(label=label))
         end = time.monotonic() + self.transition_timeout
         done = threading.Event()
-        while True:
-            future = client.call_async(request)
-            future.add_done_callback(lambda _f: done.set())
-            try:
+        sent: list = []  # every request sent: a late answer to an earlier one counts too
+        try:
+            while time.monotonic() < end:
+                future = client.call_async(request)
+                future.add_done_callback(lambda _f: done.set())
+                sent.append(future)
                 while time.monotonic() < end:
                     if done.wait(min(RESEND_AFTER_S, max(0.0, end - time.monotonic()))):
-                        return future.exception() is None and bool(future.result().success)
+                        answered = next(f for f in sent if f.done())
+                        return answered.exception() is None and bool(answered.result().success)
                     state = self.get_state(node)
                     if done.is_set():
                         continue
@@ -182,13 +185,14 @@ class LifecycleManagerNode(Node):
                         break  # lost: send it again
                 else:
                     return False
-            finally:
-                if not future.done():
-                    client.remove_pending_request(future)
-            done.clear()
-            self.get_logger().warning(f'{node}: no answer to {label} within '
-                                      f'{RESEND_AFTER_S:g} s and still {start}; sending it '
-                                      'again')
+                self.get_logger().warning(f'{node}: no answer to {label} within '
+                                          f'{RESEND_AFTER_S:g} s and still {start}; sending it '
+                                          'again')
+            return False
+        finally:
+            for f in sent:
+                if not f.done():
+                    client.remove_pending_request(f)
 
     # --- services -----------------------------------------------------------------------
     def on_manage(self, request, response):

@@ -14,6 +14,11 @@ from latent_policy_common.node_runtime import RESEND_AFTER_S, call_service
 from latent_policy_lifecycle import lifecycle as lc
 from latent_policy_msgs.srv import ManageLifecycleNodes
 
+# A command is re-sent when unanswered this long (a response rmw_fastrtps dropped, docs/nodes.md):
+# longer than call_service's 10 s, as a STARTUP waits for the nodes' processes to come up and
+# for their configure (16-90 s seen in a campaign job on a loaded 2-core machine).
+COMMAND_RESEND_AFTER_S = 60.0
+
 
 class LifecycleError(RuntimeError):
     """A command the manager could not complete: ``outcome`` (``failed_node``: who refused)."""
@@ -47,9 +52,10 @@ class LifecycleManagerClient:
     def command(self, command: int, timeout: float = 600.0,
                 poll: Callable[[], None] | None = None) -> lc.Outcome:
         """Send one ManageLifecycleNodes command and return its outcome (not raising on a
-        refusal).  Commands skip what is done, so a re-sent one does no harm."""
+        refusal).  Commands skip what is done, so a re-sent one does no harm (it answers
+        'nothing to do'; the first answer wins)."""
         res = call_service(self._manage, ManageLifecycleNodes.Request(command=command),
-                           timeout, RESEND_AFTER_S, poll=poll)
+                           timeout, COMMAND_RESEND_AFTER_S, poll=poll)
         return lc.Outcome(command, bool(res.success), res.message, res.failed_node,
                           list(res.transitions), dict(zip(res.node_names, res.node_states)))
 

@@ -54,6 +54,12 @@ services:
               "--params-file",
               "/opt/latent_policy/ros2_ws/install/latent_policy_bringup/share/latent_policy_bringup/config/bag_recorder.yaml",
               "-p", "bag_path:=/opt/latent_policy/runs/docker/bags/graph"]
+  lifecycle_manager:  # latent_policy_lifecycle/lifecycle_manager, config/lifecycle_manager.yaml
+    <<: *node
+    command: ["ros2", "run", "latent_policy_lifecycle", "lifecycle_manager", "--ros-args", "-r",
+              "__ns:=/lp", "--params-file",
+              "/opt/latent_policy/ros2_ws/install/latent_policy_bringup/share/latent_policy_bringup/config/lifecycle_manager.yaml",
+              "-p", "node_names:=[yumi_sim,trajectory_generator,evaluator,em_trainer]"]
   # --- END node services ---
   # The campaign's jobs on a Dask cluster: one scheduler and N workers on loopback
   # (host networking, one machine; on several machines give --host the machine's address and

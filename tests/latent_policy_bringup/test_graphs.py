@@ -113,3 +113,18 @@ def test_overrides_fill_args_and_leave_out_missing_ones():
     assert GRAPHS['evaluation'].node('bag_recorder').overrides({'bag_path': 'b'}) == {
         'bag_path': 'b', 'split_seconds': 2.0,
         'topics': ['evaluation_samples', 'metrics', 'model_info']}
+
+
+def test_each_graph_has_a_lifecycle_manager_of_its_managed_nodes_in_order():
+    """Every graph's managed nodes start with autostart false and its lifecycle_manager (autostart
+    false too: the graph's owner sends STARTUP) names exactly them, in the graph's order; the
+    compose manager watches node services of a plain `compose up`."""
+    from latent_policy_bringup.graphs import COMPOSE_PARAMETERS, COMPOSE_PROFILES
+    for graph in GRAPHS.values():
+        off = tuple(n.name for n in graph.nodes
+                    if n.name != 'lifecycle_manager' and n.parameters.get('autostart') is False)
+        assert off and graph.managed == off, (graph.name, graph.managed, off)
+        assert graph.node('lifecycle_manager').parameters['autostart'] is False, graph.name
+    assert GRAPHS['deploy'].managed == ('yumi_sim', 'trajectory_generator', 'visuomotor_policy')
+    watched = COMPOSE_PARAMETERS['lifecycle_manager']['node_names']
+    assert watched and all(n in NODES and n not in COMPOSE_PROFILES for n in watched), watched

@@ -26,8 +26,10 @@ NAMESPACE = '/params'
 # Declared by rclpy itself for every node, not by the project's code.
 ROS_OWN = {'use_sim_time', 'start_type_description_service'}
 # Started with these (visuomotor_policy exits when it cannot configure at start-up, and it has
-# no bundle here): their value is checked for its type only.
-STARTED_WITH = {'visuomotor_policy': {'autostart': False}}
+# no bundle here; lifecycle_manager refuses to start without node_names, and is not to drive the
+# test's nodes): their value is checked for its type only.
+STARTED_WITH = {'visuomotor_policy': {'autostart': False},
+                'lifecycle_manager': {'node_names': ['yumi_sim'], 'autostart': False}}
 
 
 def yaml_parameters(name: str) -> dict:

@@ -13,7 +13,8 @@ the jobs it depends on) and outputs (files in the campaign folder plus a small d
 
 A job that needs a graph starts its own node processes on its worker (the graphs
 ``evaluation``, ``training`` and ``simulation`` of latent_policy_bringup.graphs: ``yumi_sim``,
-``trajectory_generator``, ``evaluator`` / ``em_trainer`` and a ``bag_recorder``) under the
+``trajectory_generator``, ``evaluator`` / ``em_trainer``, a ``lifecycle_manager`` that brings
+those managed nodes up in that order and down in reverse, and a ``bag_recorder``) under the
 namespace ``/<campaign>/<job>`` on a ROS_DOMAIN_ID of its own (:func:`domain_slot`), with
 LOCALHOST discovery; its bag is ``bags/<stage>_<item>_<k>`` (k: the attempt) in the campaign
 folder.  Progress goes to the client as Dask events (:func:`emit`); a stop request of the client
@@ -23,6 +24,7 @@ from __future__ import annotations
 
 from contextlib import contextmanager
 from dataclasses import dataclass
+import logging
 import os
 from pathlib import Path
 import subprocess
@@ -39,6 +41,7 @@ from latent_campaign.profiles import Profile
 from latent_policy_bringup.graphs import GRAPHS
 from latent_policy_common.files import read_json, write_json
 
+log = logging.getLogger(__name__)
 
 class JobError(RuntimeError):
     """A job failed for a reason of its own (not a lost worker): the stage fails with it."""
@@ -268,10 +271,14 @@ def job_graph(ctx: JobContext, job: str, stop: JobStop, graph: str):
     """A graph of its own for one job: the nodes of ``GRAPHS[graph]`` (latent_policy_bringup:
     each with its parameter file and the graph's overrides; its bag recorder into a fresh
     bags/<job>_<k>, started with the nodes: :func:`recording`) on a domain id of its own,
-    namespace /<campaign>/<job>; node logs in logs/<job>/.  Yields its :class:`CampaignTasks`.
-    Stopped (SIGINT, SIGKILL after the grace period) when the job ends, however it ends."""
+    namespace /<campaign>/<job>; node logs in logs/<job>/.  The managed nodes start with
+    ``autostart`` false: the graph's ``lifecycle_manager`` configures, then activates, them in
+    the graph's order before the :class:`CampaignTasks` is yielded (a refused transition is a
+    JobError naming the node), and shuts them down in reverse order when the job's body ends
+    normally.  Stopped (SIGINT, SIGKILL after the grace period) when the job ends, however it
+    ends."""
     from latent_campaign.graph import Graph
-    from latent_campaign.tasks import CampaignTasks
+    from latent_campaign.tasks import CampaignTasks, GoalFailed
     p, spec = ctx.profile, GRAPHS[graph]
     bag = new_bag(ctx.root, job)
     values = {'execution_mode': p.simulator.execution_mode, 'seed': p.seed, 'device': ctx.device,
@@ -286,7 +293,15 @@ def job_graph(ctx: JobContext, job: str, stop: JobStop, graph: str):
             g.add_graph(spec, values)
             tasks = CampaignTasks(g, grace=stop.grace)
             tasks.recorder_started(bag, spec.node('bag_recorder').parameters['topics'])
+            try:
+                tasks.lifecycle_up()
+            except GoalFailed as e:
+                raise JobError(f'{job}: {e.message}') from e
             yield tasks
+            try:  # (not after a failure or a stop: those close the graph at once)
+                tasks.lifecycle_down()
+            except GoalFailed as e:  # the job's outputs are written: its graph just closes
+                log.warning('%s: lifecycle shutdown: %s', job, e.message)
         finally:
             t1, closing = time.monotonic(), time.time()
             g.close()

@@ -5,17 +5,19 @@
 
 1. exports the policy bundle (``export_policy``) unless ``--bundle`` is given;
 2. starts ``yumi_sim``, ``trajectory_generator`` (serving the bundle's generator),
-   ``visuomotor_policy`` and a ``bag_recorder`` as separate processes from their installed
-   executables, in namespace /deploy on a domain of their own (LOCALHOST discovery), the managed
-   nodes with ``autostart:=false``;
-3. brings the managed nodes up through their ``~/change_state`` services (configure, activate);
+   ``visuomotor_policy``, a ``lifecycle_manager`` and a ``bag_recorder`` as separate processes
+   from their installed executables, in namespace /deploy on a domain of their own (LOCALHOST
+   discovery), the managed nodes with ``autostart:=false``;
+3. brings the managed nodes up through the lifecycle_manager (STARTUP: configure all, then
+   activate all, in that order; a refusal stops deploy naming the node);
 4. runs the trials: one PickObject goal per held-out scene seed (em_trainer's evaluation seed
    stream, disjoint from the training scenes), the policy's mean action unless ``--sample``;
    a trial whose pick ends in an error (e.g. the simulator died) is reported as lost, and when a
    node process has exited the remaining trials are not run;
 5. (kinematic mode, mean actions) the trainer's in-process evaluation of the same policy on the
    same seeds (EMTrainer.evaluate over the cores), for the reward comparison and throughput;
-6. deactivates, cleans up and stops the graph; renders the first trials as the camera sees them.
+6. shuts the managed nodes down through the manager (deactivate, cleanup, shutdown in reverse
+   order) and stops the graph; renders the first trials as the camera sees them.
 
 The output folder (never overwritten) holds ``summary.json`` (success rate and mean reward with
 Wilson 95% intervals, lost trials, the in-process comparison, throughput, median latencies),
@@ -41,8 +43,8 @@ from latent_policy_common.files import write_json
 
 GRAPH = GRAPHS['deploy']  # the deployed graph's nodes and parameters (latent_policy_bringup)
 NAMESPACE = GRAPH.namespace
-# The managed nodes: brought up here (they start with autostart false), in the graph's order.
-MANAGED = tuple(n.name for n in GRAPH.nodes if n.parameters.get('autostart') is False)
+# The managed nodes (autostart false), in start-up order: its lifecycle_manager's node_names.
+MANAGED = GRAPH.managed
 BAG_TOPICS = tuple(GRAPH.node('bag_recorder').parameters['topics'])
 STATUS_NAMES = {0: 'OK', 1: 'INVALID_GOAL', 2: 'NOT_ACTIVE', 3: 'BUSY', 4: 'BAD_IMAGE',
                 5: 'PEER_UNAVAILABLE', 6: 'TIMEOUT', 7: 'CANCELLED', 8: 'INTERNAL_ERROR',
@@ -59,15 +61,14 @@ class DeployedGraph:
     picks; callers never build goals or touch rclpy."""
 
     def __init__(self, graph):
-        from lifecycle_msgs.srv import ChangeState, GetState
         from rclpy.qos import QoSProfile, ReliabilityPolicy
         from sensor_msgs.msg import JointState
 
+        from latent_policy_lifecycle.manager_client import LifecycleManagerClient
         from latent_policy_msgs.action import PickObject
         self.g, self.PickObject = graph, PickObject
         node = graph.node
-        self.change = {n: node.create_client(ChangeState, f'{n}/change_state') for n in MANAGED}
-        self.get = {n: node.create_client(GetState, f'{n}/get_state') for n in MANAGED}
+        self.lifecycle = LifecycleManagerClient(node)
         self.pick_client = graph.action_client(PickObject, 'pick')  # rclpy#1123-safe
         self.lock = threading.Lock()
         self.motion: list[np.ndarray] = []
@@ -85,29 +86,31 @@ class DeployedGraph:
         return np.array(out)
 
     def wait_ready(self, timeout: float = 90.0) -> None:
-        for n in MANAGED:
-            self.g.wait_for_service(self.change[n], timeout)
-            self.g.wait_for_service(self.get[n], timeout)
+        self.lifecycle.wait_for_manager(timeout, poll=self.g.check_alive)
         self.g.wait_for_action(self.pick_client, timeout)
 
-    def state(self, node: str) -> str:
-        from lifecycle_msgs.srv import GetState
-        return self.g.call(self.get[node], GetState.Request(), timeout=30.0).current_state.label
+    def _lifecycle(self, command) -> None:
+        """One command to the graph's lifecycle_manager; each transition it made is said; a
+        refusal raises naming the node and its log."""
+        from latent_policy_lifecycle.manager_client import LifecycleError
+        try:
+            out = command(poll=self.g.check_alive)
+        except LifecycleError as e:
+            for line in e.outcome.transitions:
+                say(line)
+            node = e.outcome.failed_node
+            raise RuntimeError(f'{e} (see {self.g.log_dir / (node + ".log")})') from e
+        for line in out.transitions:
+            say(line)
 
-    def transition(self, node: str, label: str) -> str:
-        """Trigger a transition by label ('configure', 'activate', ...); the new state."""
-        from lifecycle_msgs.msg import Transition
-        from lifecycle_msgs.srv import ChangeState
-        before = self.state(node)
-        ok = self.g.call(self.change[node], ChangeState.Request(
-            transition=Transition(label=label)), timeout=120.0,
-            resend_after=None).success  # a transition is not idempotent
-        after = self.state(node)
-        say(f'{node}: {before} --{label}--> {after}')
-        if not ok:
-            raise RuntimeError(f'{node}: transition {label} failed in state {before} (see '
-                               f'{self.g.log_dir / (node + ".log")})')
-        return after
+    def startup(self) -> None:
+        """Configure, then activate, the managed nodes in MANAGED order (the manager's
+        STARTUP)."""
+        self._lifecycle(self.lifecycle.startup)
+
+    def shutdown(self) -> None:
+        """Deactivate, clean up and shut down the managed nodes in reverse order."""
+        self._lifecycle(self.lifecycle.shutdown)
 
     def pick(self, seed: int, sample: bool, sample_seed: int, timeout: float):
         """One pick after resetting the scene of ``seed``: the PickObject result, or None when
@@ -257,8 +260,8 @@ def prepare_bundle(args):
 
 def bring_up(g, args, bundle, bundle_dir: Path, out: Path, timeout: float) -> DeployedGraph:
     """The robot-like graph in ``g`` (GRAPHS['deploy']): simulator, generator and policy as
-    managed nodes (configured and activated here) and the bag recorder, subscribed to every
-    topic."""
+    managed nodes (configured and activated here through the graph's lifecycle_manager) and the
+    bag recorder, subscribed to every topic."""
     from latent_campaign.tasks import wait_for_recorder
     g.add_graph(GRAPH, {'execution_mode': args.mode, 'motion_realtime': args.realtime,
                         'models_dir': str(bundle.models_dir.resolve()),
@@ -269,9 +272,7 @@ def bring_up(g, args, bundle, bundle_dir: Path, out: Path, timeout: float) -> De
     say(f'graph: {", ".join(g.procs)} (ROS_DOMAIN_ID {g.domain_id}, namespace {NAMESPACE})')
     dg = DeployedGraph(g)
     dg.wait_ready()
-    for label in ('configure', 'activate'):
-        for n in MANAGED:
-            dg.transition(n, label)
+    dg.startup()
     wait_for_recorder(g, BAG_TOPICS)
     return dg
 
@@ -395,9 +396,7 @@ def main(argv=None) -> int:
         # completed trial before the graph stops (as the campaign's jobs do).
         catch_up_recorder(g, 'scene_outcome', len(done), timeout=30.0)
         if not summary['lost']:
-            for label in ('deactivate', 'cleanup'):
-                for n in reversed(MANAGED):
-                    dg.transition(n, label)
+            dg.shutdown()
     finally:
         g.close()
     if args.mode == 'kinematic' and not args.sample and not args.no_compare and records:

@@ -2,6 +2,10 @@
 # its default (key /**/evaluator: any namespace).  ro: read-only; live: applied at run time.
 /**/evaluator:
   ros__parameters:
+    # managed node (latent_policy_common.managed)
+    autostart: true              # ro: configure and activate at start-up (false: wait for ~/change_state)
+    hardware_id: evaluator       # ro: hardware_id of its diagnostic status (default: the node name)
+    diagnostics_rate: 1.0        # ro: Hz of /diagnostics (0: none)
     batch_size: 1000             # live: trajectories per generate/execute request
     peer_timeout: 120.0          # live: seconds to wait for the generator or simulator
     results_dir: ''              # ro: default folder for result JSON files ("" = the goal decides)

@@ -93,6 +93,14 @@ class GraphSpec:
         return tuple(n.name for n in self.nodes)
 
     @property
+    def managed(self) -> tuple[str, ...]:
+        """The nodes the graph's lifecycle_manager brings up, in start-up order (() when it
+        has none)."""
+        if 'lifecycle_manager' not in self.names:
+            return ()
+        return tuple(self.node('lifecycle_manager').parameters['node_names'])
+
+    @property
     def launch_file(self) -> str:
         return f'{LAUNCH_DIR}/{self.name}.launch.py'
 
@@ -115,7 +123,19 @@ NODES: dict[str, NodeSpec] = {n.name: n for n in (
     NodeSpec('em_trainer', 'em_trainer', 'em_trainer'),
     NodeSpec('visuomotor_policy', 'latent_deploy', 'visuomotor_policy'),
     NodeSpec('bag_recorder', 'latent_campaign', 'bag_recorder'),
+    NodeSpec('lifecycle_manager', 'latent_policy_lifecycle', 'lifecycle_manager'),
 )}
+
+# A managed node in a graph with a lifecycle_manager: brought up by the manager, not by itself.
+MANAGED = {'autostart': False}
+
+
+def _manager(*managed: NodeSpec) -> NodeSpec:
+    """The graph's lifecycle_manager of ``managed`` (in start-up order), its autostart off:
+    whoever starts the graph sends STARTUP and SHUTDOWN (``~/manage_nodes``), so that the answer
+    says what was done, or which node refused."""
+    return NODES['lifecycle_manager'].with_parameters(
+        node_names=tuple(n.name for n in managed), autostart=False)
 
 
 def _recorder(*topics: str) -> NodeSpec:
@@ -124,9 +144,21 @@ def _recorder(*topics: str) -> NodeSpec:
                                                  topics=topics)
 
 
-_SIM = NODES['yumi_sim'].with_parameters(execution_mode=Arg('execution_mode'), seed=Arg('seed'))
-_GENERATOR = NODES['trajectory_generator'].with_parameters(models_dir=Arg('models_dir'),
-                                                           device=Arg('device'))
+_SIM = NODES['yumi_sim'].with_parameters(**MANAGED, execution_mode=Arg('execution_mode'),
+                                         seed=Arg('seed'))
+_GENERATOR = NODES['trajectory_generator'].with_parameters(
+    **MANAGED, models_dir=Arg('models_dir'), device=Arg('device'))
+_EVALUATOR = NODES['evaluator'].with_parameters(**MANAGED, results_root=Arg('results_root'),
+                                                overwrite_results=True)
+_TRAINER = NODES['em_trainer'].with_parameters(**MANAGED, results_root=Arg('results_root'))
+_DEPLOYED = (
+    NODES['yumi_sim'].with_parameters(**MANAGED, execution_mode=Arg('execution_mode'),
+                                      motion_realtime=Arg('motion_realtime')),
+    NODES['trajectory_generator'].with_parameters(**MANAGED, models_dir=Arg('models_dir'),
+                                                  model=Arg('model')),
+    NODES['visuomotor_policy'].with_parameters(**MANAGED, bundle=Arg('bundle'),
+                                               pick_timeout=Arg('pick_timeout')),
+)
 _CAMPAIGN_ARGS = {
     'execution_mode': ('kinematic', 'yumi_sim execution mode: kinematic | physics'),
     'seed': ('0', 'seed of the scene yumi_sim draws at start-up'),
@@ -141,33 +173,26 @@ _MODEL_ARGS = {
 GRAPHS: dict[str, GraphSpec] = {g.name: g for g in (
     GraphSpec(
         'simulation', "the simulator alone with a recorder (the campaign's showcase jobs)",
-        '/lp', (_SIM, _recorder('joint_states', 'camera/image_raw', 'camera/camera_info')),
+        '/lp',
+        (_SIM, _manager(_SIM),
+         _recorder('joint_states', 'camera/image_raw', 'camera/camera_info')),
         _CAMPAIGN_ARGS),
     GraphSpec(
         'evaluation', "a generative model scored by the evaluator (the campaign's evaluation "
         'jobs)', '/lp',
-        (_SIM, _GENERATOR,
-         NODES['evaluator'].with_parameters(results_root=Arg('results_root'),
-                                            overwrite_results=True),
+        (_SIM, _GENERATOR, _EVALUATOR, _manager(_SIM, _GENERATOR, _EVALUATOR),
          _recorder('evaluation_samples', 'metrics', 'model_info')),
         {**_CAMPAIGN_ARGS, **_MODEL_ARGS}),
     GraphSpec(
         'training', "EM policy training (the campaign's policy jobs)", '/lp',
-        (_SIM, _GENERATOR,
-         NODES['em_trainer'].with_parameters(results_root=Arg('results_root')),
+        (_SIM, _GENERATOR, _TRAINER, _manager(_SIM, _GENERATOR, _TRAINER),
          _recorder('episodes', 'joint_states', 'camera/image_raw', 'camera/camera_info',
                    'model_info')),
         {**_CAMPAIGN_ARGS, **_MODEL_ARGS}),
     GraphSpec(
         'deploy', 'a trained policy on the robot-like graph of managed nodes (deploy)',
         '/deploy',
-        (NODES['yumi_sim'].with_parameters(autostart=False, execution_mode=Arg('execution_mode'),
-                                           motion_realtime=Arg('motion_realtime')),
-         NODES['trajectory_generator'].with_parameters(autostart=False,
-                                                       models_dir=Arg('models_dir'),
-                                                       model=Arg('model')),
-         NODES['visuomotor_policy'].with_parameters(autostart=False, bundle=Arg('bundle'),
-                                                    pick_timeout=Arg('pick_timeout')),
+        (*_DEPLOYED, _manager(*_DEPLOYED),
          _recorder('camera/image_raw', 'camera/camera_info',
                    'right_arm_controller/joint_trajectory', 'joint_states', 'scene_outcome',
                    '/diagnostics')),
@@ -186,5 +211,9 @@ COMPOSE_PARAMETERS: dict[str, dict[str, Any]] = {
     'bag_recorder': {'bag_path': f'{COMPOSE_ROOT}/runs/docker/bags/graph'},
     # the bundle's generator in-process (the trajectory_generator serves the campaign's models)
     'visuomotor_policy': {'bundle': f'{COMPOSE_ROOT}/runs/deploy/bundle', 'generator': 'bundle'},
+    # the heartbeat of the self-starting (autostart true) node services of a plain `compose up`
+    # (their transitions are skipped); ~/manage_nodes pauses, resets or shuts them down
+    'lifecycle_manager': {'node_names': ['yumi_sim', 'trajectory_generator', 'evaluator',
+                                         'em_trainer']},
 }
 COMPOSE_PROFILES = {'visuomotor_policy': 'deploy'}  # not started by a plain `compose up`

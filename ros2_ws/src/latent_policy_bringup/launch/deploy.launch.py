@@ -1,11 +1,13 @@
 """The deployed graph: yumi_sim, trajectory_generator (serving the bundle's generator) and
-visuomotor_policy as managed nodes, and a bag recorder, in /deploy.
+visuomotor_policy as managed nodes, their lifecycle_manager and a bag recorder, in /deploy.
 
     ros2 launch latent_policy_bringup deploy.launch.py bundle:=runs/deploy/VAE5_0/bundle
 
-The managed nodes start with autostart false, as the deploy command starts them: bring them up
-with ``ros2 lifecycle set /deploy/<node> configure`` then ``activate`` (yumi_sim,
-trajectory_generator, visuomotor_policy), then send PickObject goals to /deploy/pick.  Made
+The managed nodes and their lifecycle_manager start with autostart false, as the deploy command
+starts them: bring them up (configure, then activate: yumi_sim, trajectory_generator,
+visuomotor_policy) with the manager's STARTUP, ``ros2 service call
+/deploy/lifecycle_manager/manage_nodes latent_policy_msgs/srv/ManageLifecycleNodes
+"{command: 0}"``, then send PickObject goals to /deploy/pick.  Made
 from latent_policy_bringup.graphs.GRAPHS['deploy']; runs on a full ROS 2 Jazzy install or the
 docker image (not executed on the wheels-only development set-up: no launch_ros there).
 """

@@ -85,7 +85,37 @@ def test_node_curve_equals_core_and_episodes_are_published(graph, ros_client, ti
     assert list(e.trajectory.shape) == [7, 79]
 
 
-@pytest.mark.parametrize('case', ['unknown_model', 'no_output', 'batch', 'method'])
+def test_an_rbf_baseline_through_the_node_equals_the_core(graph, ros_client, tmp_path):
+    # the baseline kind 'rbf4' travels as the goal's em_config: 28 basis weights, its own run id
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+
+    from em_trainer.actions import rbf_basis
+    from em_trainer.cli import make_config
+    from em_trainer.local_env import LocalEnvironment
+    from em_trainer.runs import run_training
+    from latent_policy_msgs.msg import Episode
+    from yumi_sim_bridge.simulator import YumiSim
+    _, client = graph
+    episodes = []
+    ros_client.node.create_subscription(Episode, '/m/episodes', episodes.append,
+                                        QoSProfile(depth=1000,
+                                                   reliability=ReliabilityPolicy.RELIABLE))
+    _, res = _run(ros_client, client, _goal(tmp_path / 'node', method='trajectory_space',
+                                            model_id='', iterations=2, em_config='rbf4'))
+    assert res.status == 0, res.message
+    cfg = make_config('trajectory_space', 4, 2, 8, 0.05, em_config='rbf4')
+    with YumiSim() as sim:
+        core = run_training(LocalEnvironment(sim), cfg, tmp_path / 'core')
+    assert list(res.mean_rewards) == core['mean_rewards']  # bit-identical curve
+    ros_client.spin_until(lambda: len(episodes) >= 16, 10.0)
+    assert {e.run_id for e in episodes} == {'baseline_rbf4_em/4'}
+    traj = np.array(episodes[0].trajectory.data, np.float64).reshape(7, 79)
+    w, *_ = np.linalg.lstsq(rbf_basis(4), traj.T, rcond=None)  # smooth: in the basis' span
+    np.testing.assert_allclose(rbf_basis(4) @ w, traj.T, atol=1e-5)
+
+
+@pytest.mark.parametrize('case', ['unknown_model', 'no_output', 'batch', 'method',
+                                  'em_config', 'baseline_kind_for_latent'])
 def test_bad_goals_get_a_reason(graph, ros_client, tmp_path, case):
     from latent_policy_msgs.action import TrainPolicy
     procs, client = graph
@@ -98,6 +128,10 @@ def test_bad_goals_get_a_reason(graph, ros_client, tmp_path, case):
         goal.batch_size = 1
     elif case == 'method':
         goal.method = 'random_search'
+    elif case == 'em_config':
+        goal.em_config = 'nope'
+    elif case == 'baseline_kind_for_latent':
+        goal.em_config = 'rbf8'
     _, res = _run(ros_client, client, goal)
     assert res.status == TrainPolicy.Result.STATUS_INVALID_GOAL and res.message
     assert all(p.alive() for p in procs.values())

@@ -15,7 +15,10 @@ action space turns u into what the environment runs:
     clip as part of the environment).
 * :class:`TrajectoryActionSpace` (the baseline, :mod:`em_trainer.baseline`): u is the flattened
   553-dim joint-major trajectory itself, clipped per joint to +-contracts.JOINT_VELOCITY_LIMIT;
-  there is no generative model (g is the identity).
+  there is no generative model (g is the identity).  With ``basis=K`` (baseline kind
+  ``'rbf<K>'``) u is instead K weights per joint of K Gaussian radial basis functions over the
+  79 steps (:func:`rbf_basis`), tau = clip(u as (N, 7, K) @ Phi^T): a Gaussian policy over the
+  weights is smooth, correlated noise in trajectory space.
 
 In every case the reward is a function of u, so optimising the Gaussian on u is exact.
 """
@@ -78,14 +81,72 @@ class LatentActionSpace:
         return alpha, traj
 
 
+# Baseline kinds (the trajectory-space baseline's action parametrisation; the campaign
+# profile's baseline_kinds): 'white' is the v1 baseline, the 553 velocities themselves (white
+# Gaussian noise around the policy's mean); 'rbf<K>' is K radial-basis weights per joint.
+BASELINE_WHITE = 'white'
+BASELINE_RBF = 'rbf'
+RBF_MIN, RBF_MAX = 2, contracts.NUM_STEPS
+
+
+def basis_of_kind(kind: str) -> int:
+    """Basis functions per joint of a baseline kind: 'white' -> 0 (none: the 553 values),
+    'rbf<K>' -> K (2 <= K <= 79); ValueError for anything else."""
+    if kind == BASELINE_WHITE:
+        return 0
+    digits = kind[len(BASELINE_RBF):]
+    if kind.startswith(BASELINE_RBF) and digits.isdigit() and digits == str(int(digits)):
+        k = int(digits)
+        if RBF_MIN <= k <= RBF_MAX:
+            return k
+    raise ValueError(f'unknown baseline kind {kind!r}; expected {BASELINE_WHITE!r} or '
+                     f"'{BASELINE_RBF}<K>' with {RBF_MIN} <= K <= {RBF_MAX}")
+
+
+def kind_of_basis(basis: int) -> str:
+    """The baseline kind name of ``basis`` functions per joint (0: 'white')."""
+    return BASELINE_WHITE if basis == 0 else f'{BASELINE_RBF}{int(basis)}'
+
+
+def rbf_basis(k: int) -> np.ndarray:
+    """(79, K) float64: K Gaussian bumps with centres evenly spaced over the 79 steps (the
+    first at step 0, the last at step 78) and width (std) equal to their spacing, each row
+    scaled to unit L2 norm.  With independent weights of std sigma every velocity has std
+    sigma (as the white baseline's), but neighbouring steps are correlated over about one
+    spacing (78 / (K - 1) steps): the policy explores smooth velocity profiles."""
+    if not RBF_MIN <= k <= RBF_MAX:
+        raise ValueError(f'need {RBF_MIN} <= K <= {RBF_MAX}; got {k}')
+    t = np.arange(contracts.NUM_STEPS, dtype=np.float64)
+    centres = np.linspace(0.0, contracts.NUM_STEPS - 1.0, k)
+    width = centres[1] - centres[0]
+    phi = np.exp(-0.5 * ((t[:, None] - centres[None, :]) / width) ** 2)
+    return phi / np.linalg.norm(phi, axis=1, keepdims=True)
+
+
+def displacement_matched_std(k: int, white_std: float) -> float:
+    """The weight std of the ``'rbf<K>'`` baseline at which each joint's displacement over the
+    trajectory (DT x the sum of its 79 velocities: where the arm ends up, which the terminal
+    reward judges) has the std it has under the white baseline with per-velocity std
+    ``white_std`` (sqrt(79) DT white_std): both kinds start with the same spread of end
+    poses, the rbf one with smooth velocity profiles."""
+    col = rbf_basis(k).sum(axis=0)  # the displacement per unit weight (in units of DT)
+    return float(white_std * np.sqrt(contracts.NUM_STEPS) / np.linalg.norm(col))
+
+
 class TrajectoryActionSpace:
-    """u (N, 553) -> tau = clip(u as (N, 7, 79), +-JOINT_VELOCITY_LIMIT); no generator."""
+    """u (N, 553) -> tau = clip(u as (N, 7, 79), +-JOINT_VELOCITY_LIMIT); no generator.
+
+    ``basis=K`` > 0: u (N, 7 K) radial-basis weights, joint-major, -> tau = clip(u as (N, 7, K)
+    @ rbf_basis(K)^T)."""
 
     uses_generator = False
     squash = SQUASH_CLIP
 
-    def __init__(self) -> None:
-        self.dim = contracts.TRAJECTORY_DIM
+    def __init__(self, basis: int = 0) -> None:
+        self.basis = int(basis)
+        self._phi_t = None if self.basis == 0 else rbf_basis(self.basis).T.astype(np.float32)
+        self.dim = (contracts.TRAJECTORY_DIM if self.basis == 0
+                    else contracts.NUM_JOINTS * self.basis)
         self._limit = contracts.JOINT_VELOCITY_LIMIT.astype(np.float32)[None, :, None]
 
     def to_trajectories(self, u: np.ndarray,
@@ -93,5 +154,9 @@ class TrajectoryActionSpace:
                         ) -> tuple[np.ndarray, np.ndarray]:
         """Returns ``(alpha (N, 0) -- no latent, tau (N, 7, 79))``."""
         u = np.asarray(u, dtype=np.float32)
-        traj = np.clip(u.reshape(-1, *contracts.TRAJECTORY_SHAPE), -self._limit, self._limit)
+        if self._phi_t is None:
+            raw = u.reshape(-1, *contracts.TRAJECTORY_SHAPE)
+        else:
+            raw = u.reshape(-1, contracts.NUM_JOINTS, self.basis) @ self._phi_t
+        traj = np.clip(raw, -self._limit, self._limit)
         return np.zeros((u.shape[0], 0), np.float32), contracts.check_trajectories(traj)

@@ -18,21 +18,22 @@ def make_config(method: str, seed: int, iterations: int, batch_size: int, reward
                 latent_dim: int = 3, prior: str = 'normal', overrides: dict | None = None,
                 em_config: str = ''):
     """The EMConfig of one run, shared by this CLI and the em_trainer node; ``em_config``
-    names a configuration of em.em_config_overrides ('' for em.EM_CONFIG_DEFAULT)."""
-    from em_trainer.baseline import trajectory_space_config
+    names a configuration of em.em_config_overrides ('' for em.EM_CONFIG_DEFAULT; 'paper', the
+    faithful one-change configurations, or a baseline kind 'rbf<K>' for 'trajectory_space')."""
     from em_trainer.em import (
-        INIT_STD_TRAJECTORY,
         METHOD_TRAJECTORY_SPACE,
+        METHODS,
         EMConfig,
         em_config_overrides,
+        trajectory_init_std,
     )
-    cfg = EMConfig(seed=seed, iterations=iterations, batch_size=batch_size,
-                   latent_dim=latent_dim, prior=prior, reward_target=reward_target,
-                   **em_config_overrides(em_config, batch_size))
-    if method == METHOD_TRAJECTORY_SPACE:
-        cfg = trajectory_space_config(cfg, init_std=INIT_STD_TRAJECTORY)
-    elif method != cfg.method:
+    if method not in METHODS:
         raise ValueError(f'unknown method {method!r}')
+    named = em_config_overrides(em_config, batch_size)
+    if method == METHOD_TRAJECTORY_SPACE:  # the baseline's init std is stored in config.json
+        named = {'init_std': trajectory_init_std(named.get('trajectory_basis', 0)), **named}
+    cfg = EMConfig(method=method, seed=seed, iterations=iterations, batch_size=batch_size,
+                   latent_dim=latent_dim, prior=prior, reward_target=reward_target, **named)
     return dataclasses.replace(cfg, **(overrides or {}))
 
 
@@ -43,7 +44,7 @@ def build_config(args, latent_dim: int, prior: str):
 
 
 def main(argv=None) -> int:
-    from em_trainer.em import EM_CONFIG_DEFAULT, EM_CONFIGS
+    from em_trainer.em import EM_CONFIG_DEFAULT
     ap = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
     ap.add_argument('--method', choices=('latent', 'trajectory_space'), default='latent')
     ap.add_argument('--models-dir', help='registry folder (models/<id>/)')
@@ -52,11 +53,14 @@ def main(argv=None) -> int:
     ap.add_argument('--iterations', type=int, default=20)
     ap.add_argument('--batch-size', type=int, default=64)
     ap.add_argument('--reward-target', type=float, default=0.6)
-    ap.add_argument('--em-config', choices=EM_CONFIGS, default=EM_CONFIG_DEFAULT,
+    ap.add_argument('--em-config', default=EM_CONFIG_DEFAULT,
                     help="'tuned' (defaults tuned on the grid models; the study's results), "
-                         "'fast' ('tuned' with 32-pixel images and 8 M-step epochs) or "
+                         "'fast' ('tuned' with 32-pixel images and 8 M-step epochs), "
                          "'paper' (eqs. 5/6 as written: KL weight 1, raw advantage, "
-                         'current-batch M-step); em_trainer.em.em_config_overrides')
+                         'current-batch M-step), one of its changes alone (kl_weight_1, '
+                         'raw_advantage, no_trust_region, batch_m_step, paper_same_m_updates: '
+                         "em_trainer.em.EM_CONFIGS), or for --method trajectory_space a "
+                         "baseline kind 'rbf<K>' (K radial-basis weights per joint)")
     ap.add_argument('--config', help='JSON object of further EMConfig fields')
     ap.add_argument('--threads', type=int, default=1)
     ap.add_argument('--output', required=True, help='run folder (resumed when it exists)')

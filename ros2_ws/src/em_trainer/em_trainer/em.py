@@ -44,6 +44,8 @@ from em_trainer.actions import (
     SQUASHES,
     LatentActionSpace,
     TrajectoryActionSpace,
+    basis_of_kind,
+    displacement_matched_std,
     resolve_squash,
 )
 from em_trainer.environment import Environment, check_execute_output, check_reset_output
@@ -80,6 +82,10 @@ class EMConfig:
     method: str = METHOD_LATENT
     """'latent' (the paper: policy over the generative model's latent) or 'trajectory_space'
     (the baseline: the same optimiser over the 553-dim trajectory, no generative model)."""
+    trajectory_basis: int = 0
+    """The baseline's action ('trajectory_space' only): 0, the 553 velocities themselves (kind
+    'white', v1); K >= 2, K radial-basis weights per joint (kind 'rbf<K>',
+    em_trainer.actions.rbf_basis: smooth correlated noise in trajectory space)."""
     seed: int = 0
     """Run seed: network initialisation, scene seeds, action noise, minibatch orders."""
     iterations: int = 50
@@ -166,6 +172,10 @@ class EMConfig:
                      'value_minibatch'):
             if getattr(self, name) < 1:
                 raise ValueError(f'{name} must be >= 1; got {getattr(self, name)}')
+        if self.trajectory_basis:
+            if self.method != METHOD_TRAJECTORY_SPACE:
+                raise ValueError('trajectory_basis needs method trajectory_space')
+            basis_of_kind(f'rbf{self.trajectory_basis}')  # 2 <= K <= 79
         if self.method == METHOD_LATENT and self.latent_dim < 1:
             raise ValueError(f'latent_dim must be >= 1; got {self.latent_dim}')
         if not 0.0 < self.min_std <= self.max_std:
@@ -185,7 +195,9 @@ class EMConfig:
     def resolved_init_std(self) -> float:
         if self.init_std is not None:
             return float(self.init_std)
-        return INIT_STD_LATENT if self.method == METHOD_LATENT else INIT_STD_TRAJECTORY
+        if self.method == METHOD_LATENT:
+            return INIT_STD_LATENT
+        return trajectory_init_std(self.trajectory_basis)
 
     def to_dict(self) -> dict[str, Any]:
         d = dataclasses.asdict(self)
@@ -202,16 +214,68 @@ class EMConfig:
         return cls(**d)
 
 
+def trajectory_init_std(basis: int = 0) -> float:
+    """The baseline's initial std: INIT_STD_TRAJECTORY per velocity for 'white' (basis 0); for
+    'rbf<K>' the weight std that gives each joint's displacement the same spread
+    (em_trainer.actions.displacement_matched_std)."""
+    if basis == 0:
+        return INIT_STD_TRAJECTORY
+    return displacement_matched_std(basis, INIT_STD_TRAJECTORY)
+
+
+def m_step_updates(config: EMConfig) -> int:
+    """Adam steps of one M-step round once the M-step buffer is full: m_epochs x the
+    minibatches of m_buffer_size scenes (the last one may be smaller)."""
+    return config.m_epochs * -(-config.m_buffer_size // config.m_minibatch)
+
+
 # Named EM configurations (the TrainPolicy goal's ``em_config``, train_policy --em-config).
 EM_CONFIG_TUNED = 'tuned'
 EM_CONFIG_FAST = 'fast'
 EM_CONFIG_PAPER = 'paper'
-EM_CONFIGS = (EM_CONFIG_TUNED, EM_CONFIG_FAST, EM_CONFIG_PAPER)
 # The configuration an empty em_config names (docs/performance.md, "EM iterations").
 EM_CONFIG_DEFAULT = EM_CONFIG_TUNED
 # 'fast': pi_theta's input and M-step epochs (docs/performance.md, bench/bench_em_equivalence.py)
 FAST_IMAGE_SIZE = 32
 FAST_M_EPOCHS = 8
+# Faithful EM one change at a time (issue 23): each of the paper's differences from the tuned
+# defaults alone, then all of eqs. (5)/(6) with the defaults' number of M-step updates;
+# 'paper' (v1's faithful EM) differs from 'paper_same_m_updates' only in the M-step's updates.
+EM_CONFIG_KL_WEIGHT_1 = 'kl_weight_1'
+EM_CONFIG_RAW_ADVANTAGE = 'raw_advantage'
+EM_CONFIG_NO_TRUST_REGION = 'no_trust_region'
+EM_CONFIG_BATCH_M_STEP = 'batch_m_step'
+EM_CONFIG_PAPER_SAME_M_UPDATES = 'paper_same_m_updates'
+EM_CONFIGS = (EM_CONFIG_TUNED, EM_CONFIG_FAST, EM_CONFIG_PAPER, EM_CONFIG_KL_WEIGHT_1,
+              EM_CONFIG_RAW_ADVANTAGE, EM_CONFIG_NO_TRUST_REGION, EM_CONFIG_BATCH_M_STEP,
+              EM_CONFIG_PAPER_SAME_M_UPDATES)
+"""The named configurations; besides them a trajectory-space baseline kind 'rbf<K>'
+(em_trainer.actions.basis_of_kind) is an em_config too (the tuned defaults, K basis weights
+per joint)."""
+
+# eq. (5) as written, each difference from the tuned defaults on its own
+_EQ5_CHANGES = {EM_CONFIG_KL_WEIGHT_1: {'kl_coef': 1.0},
+                EM_CONFIG_RAW_ADVANTAGE: {'normalize_advantages': False},
+                EM_CONFIG_NO_TRUST_REGION: {'e_kl_limit': None}}
+
+
+def _tuned_buffer(batch_size: int) -> int:
+    # the M-step buffer holds at least the current batch (m_buffer_size >= batch_size)
+    return max(TUNED_M_BUFFER_SIZE, int(batch_size))
+
+
+def _batch_m_step(batch_size: int, same_updates: bool) -> dict[str, Any]:
+    """Eq. (6) on the current batch only (Algorithm 1); ``same_updates``: with m_epochs raised
+    so that the M-step makes as many Adam steps as the tuned one with its buffer full (96 at
+    N = 48: 96 epochs of one minibatch instead of 12 epochs of 8), else the default 12 epochs
+    (12 steps at N <= 64: v1's 'paper')."""
+    out: dict[str, Any] = {'m_buffer_size': int(batch_size)}
+    if same_updates:
+        d = EMConfig()
+        tuned = d.m_epochs * -(-_tuned_buffer(batch_size) // d.m_minibatch)
+        per_epoch = -(-int(batch_size) // d.m_minibatch)
+        out['m_epochs'] = max(1, round(tuned / per_epoch))
+    return out
 
 
 def em_config_overrides(name: str, batch_size: int) -> dict[str, Any]:
@@ -228,21 +292,42 @@ def em_config_overrides(name: str, batch_size: int) -> dict[str, Any]:
       (lower labels on VAE5 and GAN5; docs/performance.md, "EM iterations"): not a default.
     - ``'paper'``: eqs. (5) and (6) as written: KL weight 1, raw advantage A = r - V(z), no
       hard trust region (the KL term of eq. (5) is the only one), and an M-step on the
-      current batch only (Algorithm 1).
+      current batch only (Algorithm 1), with the default 12 epochs (so 12 Adam steps per
+      iteration at N <= 64 against the tuned 96: two changes at once, v1's faithful EM).
+    - one change at a time: ``'kl_weight_1'`` (kl_coef 1), ``'raw_advantage'`` (no
+      standardisation), ``'no_trust_region'`` (e_kl_limit None), ``'batch_m_step'`` (the M-step
+      on the current batch with the tuned number of Adam steps), and
+      ``'paper_same_m_updates'``: all four, i.e. eqs. (5)/(6) as written with the tuned number
+      of M-step updates ('paper' minus the fewer updates).
+    - ``'rbf<K>'``: the tuned defaults with the trajectory-space baseline's action made K
+      radial-basis weights per joint (trajectory_basis K; method trajectory_space only).
     """
     if name == '':
         name = EM_CONFIG_DEFAULT
-    if name in (EM_CONFIG_TUNED, EM_CONFIG_FAST):
-        # the M-step buffer holds at least the current batch (m_buffer_size >= batch_size)
-        out: dict[str, Any] = ({'m_buffer_size': int(batch_size)}
-                               if batch_size > TUNED_M_BUFFER_SIZE else {})
-        if name == EM_CONFIG_FAST:
-            out.update(image_size=FAST_IMAGE_SIZE, m_epochs=FAST_M_EPOCHS)
-        return out
+    tuned: dict[str, Any] = ({'m_buffer_size': int(batch_size)}
+                             if batch_size > TUNED_M_BUFFER_SIZE else {})
+    if name == EM_CONFIG_TUNED:
+        return tuned
+    if name == EM_CONFIG_FAST:
+        return {**tuned, 'image_size': FAST_IMAGE_SIZE, 'm_epochs': FAST_M_EPOCHS}
     if name == EM_CONFIG_PAPER:
         return {'kl_coef': 1.0, 'normalize_advantages': False, 'e_kl_limit': None,
                 'm_buffer_size': int(batch_size)}
-    raise ValueError(f'unknown em_config {name!r}; expected one of {EM_CONFIGS}')
+    if name in _EQ5_CHANGES:
+        return {**tuned, **_EQ5_CHANGES[name]}
+    if name == EM_CONFIG_BATCH_M_STEP:
+        return _batch_m_step(batch_size, True)
+    if name == EM_CONFIG_PAPER_SAME_M_UPDATES:
+        return {k: v for change in _EQ5_CHANGES.values() for k, v in change.items()} | (
+            _batch_m_step(batch_size, True))
+    try:
+        basis = basis_of_kind(name)
+    except ValueError:
+        basis = 0
+    if basis:  # 'rbf<K>' ('white' is the default, '' or 'tuned')
+        return {**tuned, 'trajectory_basis': basis}
+    raise ValueError(f'unknown em_config {name!r}; expected one of {EM_CONFIGS} or a '
+                     "baseline kind 'rbf<K>'")
 
 
 @dataclass
@@ -432,7 +517,7 @@ def downscale_images(images: np.ndarray, size: int) -> torch.Tensor:
 
 def make_action_space(config: EMConfig):
     if config.method == METHOD_TRAJECTORY_SPACE:
-        return TrajectoryActionSpace()
+        return TrajectoryActionSpace(config.trajectory_basis)
     return LatentActionSpace(config.latent_dim, config.prior, config.action_squash)
 
 
@@ -707,5 +792,6 @@ def summarize(logs: list[IterationLog], target: float) -> dict[str, Any]:
 
 
 __all__ = ['EMConfig', 'EMTrainer', 'EpisodeBatch', 'IterationLog', 'e_step', 'e_step_loss',
-           'episodes_to_target', 'evaluation_seeds', 'm_step', 'm_step_loss', 'scene_seeds',
-           'summarize', 'value_loss', 'value_update']
+           'em_config_overrides', 'episodes_to_target', 'evaluation_seeds', 'm_step',
+           'm_step_loss', 'm_step_updates', 'scene_seeds', 'summarize', 'trajectory_init_std',
+           'value_loss', 'value_update']

@@ -4,7 +4,8 @@ Layout of ``run_dir`` (docs/design.md "Artifacts": policies/<model>/<seed>/):
 
 * ``config.json`` -- the EMConfig of the run.  A folder that already holds a run is resumed;
   its config must equal the requested one except for ``RESUMABLE_FIELDS`` (nothing is
-  overwritten silently: a mismatch raises ValueError).
+  overwritten silently: a mismatch raises ValueError); a field missing from an older
+  config.json counts as its default.
 * ``checkpoints/iter_000007.pt`` -- the trainer's complete state after 7 completed iterations
   (networks, optimisers, M-step buffer, logs), written atomically (temp + os.replace) after
   every iteration; the newest ``keep_checkpoints`` are kept.  Loads with weights_only=True.
@@ -83,6 +84,9 @@ class RunFolder:
         stored = self.stored_config()
         if stored is not None:
             wanted = config.to_dict()
+            # a field added since the run was written has its default there (trajectory_basis)
+            defaults = EMConfig().to_dict()
+            stored = {**{k: defaults[k] for k in set(defaults) - set(stored)}, **stored}
             diff = sorted(k for k in set(stored) | set(wanted)
                           if k not in RESUMABLE_FIELDS and stored.get(k) != wanted.get(k))
             if diff:

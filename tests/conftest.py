@@ -18,7 +18,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / 'tests'))
 
 from latent_policy_common.dds import discovery_range  # noqa: E402
-from lp_testing import NodeProcess, RosClient, claim_domain_for_test  # noqa: E402
+from lp_testing import NodeProcess, RosClient, built_once, claim_domain_for_test  # noqa: E402,E501
 
 # Never let any process of the suite send traffic beyond loopback: SYSTEM_DEFAULT with the
 # project's loopback-only FastDDS profile, LOCALHOST without it (latent_policy_common.dds).
@@ -45,10 +45,22 @@ if os.environ.get('LP_BLOCK_ROS') == '1':
     sys.meta_path.insert(0, _RosBlocker())
 
 
+# The tests that start from the session's reference campaign (tests/latent_campaign/conftest.py)
+# share one xdist group: under `--dist loadgroup` (scripts/test.sh) they run one after the other
+# on one worker, which builds the reference once, while the other worker runs the rest of the
+# suite; two tiny campaigns at once on the 2 cores would only slow each other (docs/testing.md).
+REFERENCE_GROUP = 'reference_campaign'
+
+
+@pytest.hookimpl(tryfirst=True)  # before xdist reads the xdist_group marks
 def pytest_collection_modifyitems(config, items):
     for item in items:
-        if GRAPH_FIXTURES.intersection(getattr(item, 'fixturenames', ())):
+        names = getattr(item, 'fixturenames', ())
+        if GRAPH_FIXTURES.intersection(names):
             item.add_marker(pytest.mark.graph)
+        if 'reference_tiny' in names:
+            item.add_marker(pytest.mark.xdist_group(REFERENCE_GROUP))
+
 
 _counter = itertools.count()
 
@@ -108,9 +120,11 @@ def demo_dataset(tmp_path_factory):
     """A small real demonstration data set (yumi_sim_bridge planner), built once per run."""
     from latent_policy_common.dataset import save_dataset
     from yumi_sim_bridge.demonstrations import build_dataset
-    path = tmp_path_factory.mktemp('data') / 'dataset'
-    save_dataset(path, build_dataset(400, seed=0))
-    return path
+
+    def build(folder: Path) -> None:
+        save_dataset(folder / 'dataset', build_dataset(400, seed=0))
+
+    return built_once(tmp_path_factory, 'data', build)[0] / 'dataset'
 
 
 @pytest.fixture(scope='session')
@@ -118,13 +132,15 @@ def tiny_models(demo_dataset, tmp_path_factory):
     """A models/ folder with one briefly trained beta-VAE and InfoGAN (N_alpha = 2)."""
     from generative_models.grid import get_spec, profile_config
     from generative_models.training import train
-    models = tmp_path_factory.mktemp('models')
-    for model_id in ('VAE1', 'GAN1'):
-        spec = get_spec(model_id)
-        cfg = profile_config('quick', spec.family).replace(epochs=4)
-        train(spec, demo_dataset, models / model_id, config=cfg, seed=0, device='cpu',
-              threads=1)
-    return models
+
+    def build(models: Path) -> None:
+        for model_id in ('VAE1', 'GAN1'):
+            spec = get_spec(model_id)
+            cfg = profile_config('quick', spec.family).replace(epochs=4)
+            train(spec, demo_dataset, models / model_id, config=cfg, seed=0, device='cpu',
+                  threads=1)
+
+    return built_once(tmp_path_factory, 'models', build)[0]
 
 
 @pytest.fixture(scope='module')

@@ -1,9 +1,11 @@
 """Helpers for graph tests (imported by conftest.py and by bench scripts)."""
 from __future__ import annotations
 
+from collections.abc import Callable
 import json
 import os
 from pathlib import Path
+import shutil
 import time
 
 from latent_campaign import processes
@@ -25,6 +27,27 @@ def claim_domain_for_test(index: int):
     ``.domain_id``, ``.release()``."""
     from latent_policy_common.domains import claim_domain_id
     return claim_domain_id(1 + (os.getpid() * 7 + index) % 100)
+
+
+def built_once(tmp_path_factory, name: str,
+               build: Callable[[Path], object]) -> tuple[Path, object]:
+    """``(folder, value)`` of a session-wide artefact that ``build(folder)`` makes (returning a
+    JSON value): built once per pytest run.  Under pytest-xdist every worker is a process of its
+    own with its own session fixtures; the first worker that needs the artefact builds it under
+    the workers' shared base folder while holding a file lock, the others wait on the lock and
+    use it (the pytest-xdist docs' "session-scoped fixture once" recipe).  Users only read it."""
+    if os.environ.get('PYTEST_XDIST_WORKER') is None:
+        folder = tmp_path_factory.mktemp(name)
+        return folder, build(folder)
+    from filelock import FileLock
+    root = tmp_path_factory.getbasetemp().parent  # shared by the workers of this run
+    folder, done = root / f'shared-{name}', root / f'shared-{name}.json'
+    with FileLock(str(root / f'shared-{name}.lock')):
+        if not done.is_file():
+            shutil.rmtree(folder, ignore_errors=True)  # a build that failed in another worker
+            folder.mkdir()
+            done.write_text(json.dumps({'value': build(folder)}))
+    return folder, json.loads(done.read_text())['value']
 
 
 def campaign_results(folder: Path) -> dict:

@@ -20,7 +20,7 @@ import pytest
 
 from latent_campaign.processes import executable_path
 from latent_policy_common.dds import discovery_range
-from lp_testing import campaign_results, claim_domain_for_test
+from lp_testing import built_once, campaign_results, claim_domain_for_test
 
 # The reference's domain claim index: far from the function-scoped fixtures' counter.
 _REFERENCE_CLAIM_INDEX = 50
@@ -45,27 +45,32 @@ class Reference:
 @pytest.fixture(scope='session')
 def reference_tiny(tmp_path_factory) -> Reference:
     """``campaign --profile tiny --stages REFERENCE_STAGES`` run once, uninterrupted, on this
-    machine in this session."""
-    claim = claim_domain_for_test(_REFERENCE_CLAIM_INDEX)
-    try:
-        folder = tmp_path_factory.mktemp('reference') / 'camp'
-        env = dict(os.environ)
-        env.update(ROS_DOMAIN_ID=str(claim.domain_id),
-                   LP_CAMPAIGN_DOMAIN_ID=str(claim.domain_id),
-                   ROS_AUTOMATIC_DISCOVERY_RANGE=discovery_range(), PYTHONUNBUFFERED='1',
-                   LP_RATES_FILE=str(folder.parent / 'rates.json'))
-        env.pop('_ROS_WHEELS_BOOTSTRAP_COMPLETE', None)
-        log = folder.parent / 'camp.out'
-        t0 = time.monotonic()
-        with open(log, 'wb') as out:
-            rc = subprocess.run([str(executable_path('latent_campaign', 'campaign')),
-                                 '--profile', 'tiny', '--output', str(folder),
-                                 '--stages', *REFERENCE_STAGES], env=env,
-                                stdout=out, stderr=subprocess.STDOUT,
-                                stdin=subprocess.DEVNULL, timeout=1800).returncode
-        assert rc == 0, log.read_text()[-4000:]
-        stages = json.loads((folder / 'manifest.json').read_text())['stages']
-        assert all(stages[s]['status'] == 'done' for s in REFERENCE_STAGES), stages
-        yield Reference(folder, campaign_results(folder), time.monotonic() - t0)
-    finally:
-        claim.release()
+    machine in this session (once for all xdist workers: ``built_once``)."""
+
+    def build(root: Path) -> float:
+        claim = claim_domain_for_test(_REFERENCE_CLAIM_INDEX)
+        try:
+            folder = root / 'camp'
+            env = dict(os.environ)
+            env.update(ROS_DOMAIN_ID=str(claim.domain_id),
+                       LP_CAMPAIGN_DOMAIN_ID=str(claim.domain_id),
+                       ROS_AUTOMATIC_DISCOVERY_RANGE=discovery_range(), PYTHONUNBUFFERED='1',
+                       LP_RATES_FILE=str(root / 'rates.json'))
+            env.pop('_ROS_WHEELS_BOOTSTRAP_COMPLETE', None)
+            log = root / 'camp.out'
+            t0 = time.monotonic()
+            with open(log, 'wb') as out:
+                rc = subprocess.run([str(executable_path('latent_campaign', 'campaign')),
+                                     '--profile', 'tiny', '--output', str(folder),
+                                     '--stages', *REFERENCE_STAGES], env=env,
+                                    stdout=out, stderr=subprocess.STDOUT,
+                                    stdin=subprocess.DEVNULL, timeout=1800).returncode
+            assert rc == 0, log.read_text()[-4000:]
+            stages = json.loads((folder / 'manifest.json').read_text())['stages']
+            assert all(stages[s]['status'] == 'done' for s in REFERENCE_STAGES), stages
+            return time.monotonic() - t0
+        finally:
+            claim.release()
+
+    root, seconds = built_once(tmp_path_factory, 'reference', build)
+    return Reference(root / 'camp', campaign_results(root / 'camp'), float(seconds))

@@ -1,7 +1,13 @@
 """A tiny trained visuomotor policy (2 EM iterations on the tiny beta-VAE) for deploy tests."""
 from __future__ import annotations
 
+from pathlib import Path
+
 import pytest
+
+from lp_testing import built_once
+
+RUN = Path('policies', 'VAE1', '3')
 
 
 @pytest.fixture(scope='session')
@@ -14,10 +20,13 @@ def tiny_policy(tiny_models, tmp_path_factory):
     from em_trainer.runs import run_training
     from generative_models.registry import load_model
     from yumi_sim_bridge.simulator import YumiSim
+
     torch.set_num_threads(1)
-    model = load_model(tiny_models / 'VAE1')
-    cfg = make_config('latent', 3, 2, 8, 0.05, model.latent_dim, model.prior)
-    run = tmp_path_factory.mktemp('campaign') / 'policies' / 'VAE1' / '3'
-    with YumiSim() as sim:
-        run_training(LocalEnvironment(sim, model), cfg, run)
-    return run, tiny_models
+
+    def build(campaign: Path) -> None:
+        model = load_model(tiny_models / 'VAE1')
+        cfg = make_config('latent', 3, 2, 8, 0.05, model.latent_dim, model.prior)
+        with YumiSim() as sim:
+            run_training(LocalEnvironment(sim, model), cfg, campaign / RUN)
+
+    return built_once(tmp_path_factory, 'campaign', build)[0] / RUN, tiny_models

@@ -6,6 +6,10 @@ before the signal); the manifest marks the stage 'interrupted'; the rerun comple
 results of the session's uninterrupted reference campaign, bit for bit (same machine and build;
 SIGTERM: the first stop only, the rest is the same path); the progress lines show epoch and
 iteration counts moving.
+The campaign starts from the reference's data set and all but two of its trained models (a
+resumed campaign finds them done), so the first signal meets those two trainings; it runs every
+stage but faithful_em (policy jobs of the same kind as the policies stage's, after a SIGKILL
+resumed by test_campaign.py; campaign_results does not compare them): suite time (docs/testing.md).
 A trainer CLI stopped by SIGINT resumes from its last checkpoint without repeating epochs."""
 from __future__ import annotations
 
@@ -14,6 +18,7 @@ import json
 import os
 from pathlib import Path
 import re
+import shutil
 import signal
 import subprocess
 import time
@@ -26,6 +31,9 @@ from lp_testing import campaign_results
 
 pytestmark = pytest.mark.slow
 
+# The models the campaign trains (the reference's other models are copied in).
+TRAINED_HERE = ('VAE9', 'GAN9')
+STAGES = ('dataset', 'models', 'evaluation', 'policies', 'baseline', 'analysis', 'report')
 STOP_BOUND_S = 60.0  # grace 5 s, the nodes' shutdown; 33 s measured at load 14, nice 19
 
 
@@ -175,9 +183,12 @@ def _policy_run_midway_after_models(run: Campaign, timeout: float = 1200.0) -> s
 @pytest.mark.timeout(3600)  # ~90 s a campaign when idle; a loaded 2-core machine: 10x
 @pytest.mark.parametrize('sig', [signal.SIGINT, signal.SIGTERM], ids=['SIGINT', 'SIGTERM'])
 def test_one_signal_stops_everything_and_the_rerun_completes(sig, tmp_path, ros_domain_id,
-                                                             request):
+                                                             reference_tiny):
     folder = tmp_path / 'sigcamp'  # its own ROS namespace
-    run = Campaign(folder, _env(ros_domain_id, tmp_path))
+    shutil.copytree(reference_tiny.folder / 'dataset', folder / 'dataset')
+    shutil.copytree(reference_tiny.folder / 'models', folder / 'models',
+                    ignore=lambda d, names: TRAINED_HERE if Path(d).name == 'models' else ())
+    run = Campaign(folder, _env(ros_domain_id, tmp_path), stages=STAGES)
     run.start()
     run.wait_for(r'\[campaign\] tiny profile on this machine \(CPU\): about .*')
     assert '[campaign]   rates from ' in run.output()
@@ -185,8 +196,8 @@ def test_one_signal_stops_everything_and_the_rerun_completes(sig, tmp_path, ros_
     # 1. In the models stage, while trainings run (an epoch line has been shown).
     run.wait_for(r'\[progress\] models: \S+ epoch [1-9]\d*/\d+ loss')
     entry = run.interrupt(sig, 'models')
-    assert entry['interrupted_items'] and set(entry['interrupted_items']) <= {
-        'VAE1', 'VAE5', 'VAE9', 'GAN1', 'GAN5', 'GAN9'}, entry
+    assert entry['interrupted_items'] and set(entry['interrupted_items']) <= set(
+        TRAINED_HERE), entry
     assert run.stages_status()['dataset']['status'] == 'done'
     if sig == signal.SIGTERM:
         return  # the same stop path as SIGINT from here on (one Stopper): not run twice
@@ -210,7 +221,7 @@ def test_one_signal_stops_everything_and_the_rerun_completes(sig, tmp_path, ros_
     resumed = _moving(run.output(), 'policies', 'iteration')
     assert key not in resumed or resumed[key][0] >= 2, resumed
     # bit for bit the numbers of the uninterrupted reference campaign made in this session
-    assert campaign_results(folder) == request.getfixturevalue('reference_tiny').results
+    assert campaign_results(folder) == reference_tiny.results
     replay = json.loads((folder / 'report' / 'replay.json').read_text())
     assert {r['status'] for r in replay['evaluations']} == {'ok'}, replay
     for r in replay['curves']:

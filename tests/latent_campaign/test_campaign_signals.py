@@ -211,13 +211,14 @@ def test_one_signal_stops_everything_and_the_rerun_completes(sig, tmp_path, ros_
     key = _policy_run_midway_after_models(run)
     entry = run.interrupt(sig, 'policies')
     assert key in entry['interrupted_items'], entry  # with the run on the other worker
+    stopped = set(entry['interrupted_items'])
     assert run.stages_status()['models']['status'] == 'done'
 
     # 3. The rerun completes; the interrupted policy run resumes from its checkpoint: its
     # first progress line is past iteration 1.
     run.start()
     run.finish()
-    assert all(v['status'] == 'done' for v in run.stages_status().values())
+    assert {s: run.stages_status()[s]['status'] for s in STAGES} == dict.fromkeys(STAGES, 'done')
     resumed = _moving(run.output(), 'policies', 'iteration')
     assert key not in resumed or resumed[key][0] >= 2, resumed
     # bit for bit the numbers of the uninterrupted reference campaign made in this session
@@ -225,11 +226,13 @@ def test_one_signal_stops_everything_and_the_rerun_completes(sig, tmp_path, ros_
     replay = json.loads((folder / 'report' / 'replay.json').read_text())
     assert {r['status'] for r in replay['evaluations']} == {'ok'}, replay
     for r in replay['curves']:
-        # The run the signal stopped may have lost episodes of its stopped attempt with the
-        # recorder (under load its SIGINT can come before the last split is written); every
-        # iteration that is in the bags must still match, every other run be complete.
-        if r['run_id'] == key and r['status'] == 'incomplete':
-            assert r['iterations_checked'] >= 1 and r['max_abs_diff'] == 0.0, r
+        # The runs the signal stopped (``key`` and, often, the policy run on the other worker)
+        # may have lost episodes of their stopped attempt with the recorder (under load its
+        # SIGINT can come before the last split is written); every iteration that is in the
+        # bags must still match (``key`` had one), every other run be complete.
+        if r['run_id'] in stopped and r['status'] == 'incomplete':
+            assert r['iterations_checked'] >= (r['run_id'] == key), r
+            assert r['max_abs_diff'] == 0.0, r
         else:
             assert r['status'] == 'ok', r
 

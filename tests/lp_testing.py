@@ -61,12 +61,25 @@ def campaign_results(folder: Path) -> dict:
         if f.name != 'analysis.json':
             out[f'metrics/{f.stem}'] = json.loads(f.read_text())['measures']
     for f in sorted((folder / 'policies').glob('*/*/run.json')):
-        if not f.parent.parent.name.endswith('_paper_em'):
+        name = f.parent.parent.name  # a faithful-EM run: '<model>_<em_config>_em'
+        if not (name.endswith('_em') and not name.startswith('baseline')):
             out[str(f.relative_to(folder))] = json.loads(f.read_text())
     for f in sorted((folder / 'models').glob('*/spec.json')):
         spec = json.loads(f.read_text())
         out[str(f.relative_to(folder))] = [spec['final_losses'], spec.get('weights_sha256')]
     return json.loads(json.dumps(out))
+
+
+def write_run_json(folder: Path, name: str, seed: int, curve: list[float],
+                   batch: int = 10) -> None:
+    """policies/<name>/<seed>/run.json of a policy run with the learning curve ``curve`` (one
+    mean reward per iteration of ``batch`` episodes), as the campaign's policy job writes it."""
+    d = folder / 'policies' / name / str(seed)
+    d.mkdir(parents=True)
+    (d / 'run.json').write_text(json.dumps({
+        'model_id': name, 'seed': seed, 'mean_rewards': curve,
+        'episodes': [batch * (i + 1) for i in range(len(curve))],
+        'max_average_reward': max(curve), 'episodes_to_target': -1}))
 
 
 def domain_id_for_test(index: int) -> int:

@@ -4,7 +4,6 @@ agrees / disagrees / same sign but not significant / underpowered, rank findings
 leave-one-out."""
 from __future__ import annotations
 
-import json
 import math
 from pathlib import Path
 
@@ -14,6 +13,7 @@ import pytest
 from latent_campaign import findings as F
 from latent_campaign import report as R
 from latent_campaign.prediction import RidgePredictor, leave_one_out, predict
+from lp_testing import write_run_json
 
 MEASURES = R.MEASURES
 
@@ -162,13 +162,7 @@ def test_every_paper_number_is_where_its_source_says(tmp_path):
 
 
 # --- labels from run files --------------------------------------------------------------------
-def _write_run(folder: Path, name: str, seed: int, curve: list[float], batch: int = 10):
-    d = folder / 'policies' / name / str(seed)
-    d.mkdir(parents=True)
-    (d / 'run.json').write_text(json.dumps({
-        'model_id': name, 'seed': seed, 'mean_rewards': curve,
-        'episodes': [batch * (i + 1) for i in range(len(curve))],
-        'max_average_reward': max(curve), 'episodes_to_target': -1}))
+_write_run = write_run_json
 
 
 def test_label_is_the_max_of_the_seed_averaged_curve(tmp_path):

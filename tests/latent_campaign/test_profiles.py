@@ -34,7 +34,9 @@ DIAGONAL = ['VAE1', 'VAE5', 'VAE9', 'GAN1', 'GAN5', 'GAN9']
 
 # Every leaf of the four profiles as the flat Profile dataclass gave them before profiles
 # nested the cores' configs and moved to YAML (main 0a091fd), written out by hand, under their
-# new keys.  evaluation.* leaves the old Profile did not have are EvaluationSettings defaults.
+# new keys.  evaluation.* leaves the old Profile did not have are EvaluationSettings defaults;
+# policies.label_budgets, baseline.kinds and faithful_em.configs (added after) are their
+# defaults, which keep v1's runs (the white baseline, faithful EM 'paper' only).
 PAPER_EVAL = {'mmd_gamma': 15.0, 'interventions': 5, 'samples_per_intervention': 200,
               'resamples': 10, 'permutations': 100, 'significance': 0.001, 'l3_anchors': 50,
               'l3_points': 500, 'l3_train': 350, 'l3_epsilon': 0.2, 'pr_samples': 15000,
@@ -45,17 +47,21 @@ BEFORE = {
                          'train_config': 'paper'},
               'evaluation': PAPER_EVAL,
               'em': {'iterations': 50, 'batch_size': 64, 'reward_target': 0.3},
-              'policies': {'seeds': [0, 1, 2]},
-              'baseline': {'enabled': True, 'iterations': 0, 'seeds': []},
-              'faithful_em': {'seeds': []}, 'simulator': {'execution_mode': 'kinematic'}},
+              'policies': {'seeds': [0, 1, 2], 'label_budgets': [600, 1200]},
+              'baseline': {'enabled': True, 'iterations': 0, 'seeds': [],
+                           'kinds': ['white']},
+              'faithful_em': {'seeds': [], 'configs': ['paper']},
+              'simulator': {'execution_mode': 'kinematic'}},
     'study': {'seed': 0, 'dataset': {'size': 15750, 'planner': 'v1'},
               'models': {'ids': ALL18, 'vae_epochs': 140, 'gan_epochs': 150,
                          'train_config': 'study'},
               'evaluation': PAPER_EVAL,
               'em': {'iterations': 25, 'batch_size': 48, 'reward_target': 0.3},
-              'policies': {'seeds': [0, 1, 2]},
-              'baseline': {'enabled': True, 'iterations': 250, 'seeds': [0, 1]},
-              'faithful_em': {'seeds': [0]}, 'simulator': {'execution_mode': 'kinematic'}},
+              'policies': {'seeds': [0, 1, 2], 'label_budgets': [600, 1200]},
+              'baseline': {'enabled': True, 'iterations': 250, 'seeds': [0, 1],
+                           'kinds': ['white']},
+              'faithful_em': {'seeds': [0], 'configs': ['paper']},
+              'simulator': {'execution_mode': 'kinematic'}},
     'quick': {'seed': 0, 'dataset': {'size': 2000, 'planner': 'v1'},
               'models': {'ids': DIAGONAL, 'vae_epochs': 150, 'gan_epochs': 200,
                          'train_config': 'quick'},
@@ -63,9 +69,11 @@ BEFORE = {
                              'l3_anchors': 20, 'l3_points': 200, 'l3_train': 140,
                              'pr_samples': 2000},
               'em': {'iterations': 25, 'batch_size': 48, 'reward_target': 0.3},
-              'policies': {'seeds': [0]},
-              'baseline': {'enabled': True, 'iterations': 0, 'seeds': []},
-              'faithful_em': {'seeds': []}, 'simulator': {'execution_mode': 'kinematic'}},
+              'policies': {'seeds': [0], 'label_budgets': [600, 1200]},
+              'baseline': {'enabled': True, 'iterations': 0, 'seeds': [],
+                           'kinds': ['white']},
+              'faithful_em': {'seeds': [], 'configs': ['paper']},
+              'simulator': {'execution_mode': 'kinematic'}},
     'tiny': {'seed': 0, 'dataset': {'size': 400, 'planner': 'v1'},
              'models': {'ids': DIAGONAL, 'vae_epochs': 10, 'gan_epochs': 5,
                         'train_config': 'quick'},
@@ -73,9 +81,11 @@ BEFORE = {
                             'permutations': 50, 'l3_anchors': 5, 'l3_points': 60, 'l3_train': 40,
                             'pr_samples': 300},
              'em': {'iterations': 3, 'batch_size': 16, 'reward_target': 0.3},
-             'policies': {'seeds': [0]},
-             'baseline': {'enabled': True, 'iterations': 0, 'seeds': []},
-             'faithful_em': {'seeds': [0]}, 'simulator': {'execution_mode': 'kinematic'}},
+             'policies': {'seeds': [0], 'label_budgets': [600, 1200]},
+             'baseline': {'enabled': True, 'iterations': 0, 'seeds': [],
+                          'kinds': ['white']},
+             'faithful_em': {'seeds': [0], 'configs': ['paper']},
+             'simulator': {'execution_mode': 'kinematic'}},
 }
 
 

@@ -82,7 +82,7 @@ class LatentActionSpace:
 
 
 # Baseline kinds (the trajectory-space baseline's action parametrisation; the campaign
-# profile's baseline_kinds): 'white' is the v1 baseline, the 553 velocities themselves (white
+# profile's baseline.kinds): 'white' is the v1 baseline, the 553 velocities themselves (white
 # Gaussian noise around the policy's mean); 'rbf<K>' is K radial-basis weights per joint.
 BASELINE_WHITE = 'white'
 BASELINE_RBF = 'rbf'

@@ -5,7 +5,7 @@ M-step on the image policy pi(tau | s), the same value function, scene seeds, ep
 reward -- but no generative model: the action is the trajectory itself or a few basis weights
 per joint (:class:`em_trainer.actions.TrajectoryActionSpace`), clipped to
 +-contracts.JOINT_VELOCITY_LIMIT.  Both Gaussians start at the zero trajectory (the arm stays
-at home).  Two kinds (``EMConfig.trajectory_basis``; the campaign profile's ``baseline_kinds``):
+at home).  Two kinds (``EMConfig.trajectory_basis``; the campaign profile's ``baseline.kinds``):
 
 * ``'white'`` (v1, the default): the 553 velocities themselves, so the policy's noise is white
   in time, std ``em.INIT_STD_TRAJECTORY`` (0.5 rad/s) per velocity at the start.

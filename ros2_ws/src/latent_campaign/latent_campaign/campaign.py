@@ -11,8 +11,10 @@ item inside a stage is skipped when the stage is re-run):
                each (simulator + generator + trainer of its own); bag
                ``bags/policies_<model>_<seed>_<k>`` (episodes, joint states, camera), and the
                stage's best episode as a motion in ``bags/policies_showcase_<k>``
-5. baseline    the trajectory-space baseline (``baseline.iterations``); ``bags/baseline_*``
-6. faithful_em EM with eqs. (5)/(6) as written (em_config 'paper') for ``faithful_em.seeds``
+5. baseline    the trajectory-space baseline (``baseline.iterations``), each of the
+               profile's ``baseline.kinds``; ``bags/baseline_*``
+6. faithful_em EM with eqs. (5)/(6) as written (em_config 'paper') for ``faithful_em.seeds``,
+               or each of the profile's ``faithful_em.configs`` (one change at a time)
 7. analysis    Pearson R with p-values and ARD per family and combined (Tables 3, 4, 6),
                the findings and the prediction of the label before training
 8. report      markdown + CSV + PNG in ``report/``
@@ -96,7 +98,7 @@ class StageError(RuntimeError):
 
 def method_rate(stage: str) -> str:
     """The rate key prefix of a policy stage's episodes (latent_campaign.schedule)."""
-    return {'baseline': 'baseline', 'faithful_em': 'faithful'}.get(stage, 'latent')
+    return schedule.STAGE_METHOD.get(stage, 'latent')
 
 
 class Campaign:
@@ -104,6 +106,7 @@ class Campaign:
                  scheduler: str | None = None, retries: int = 2):
         self.profile, self.folder, self.jobs, self.device = profile, folder, jobs, device
         self.scheduler, self.retries = scheduler, retries
+        schedule.check_policy_configs(profile)
         self.folder.mkdir(parents=True, exist_ok=True)
         self.manifest = Manifest.open(folder, profile, list(STAGES))
         self.name = ''.join(c if c.isalnum() else '_' for c in folder.resolve().name)
@@ -141,8 +144,9 @@ class Campaign:
         return self.folder / 'metrics' / f'{model_id}.json'
 
     def policy_dir(self, run_name: str, seed: int) -> Path:
-        """policies/<run_name>/<seed>/: run_name is the model id, 'baseline', or
-        '<model id>_paper_em' for the faithful-EM comparison (the trainer's run id)."""
+        """policies/<run_name>/<seed>/: run_name is the model id, 'baseline', or with a named
+        EM configuration '<model id>_<em_config>_em' ('VAE1_paper_em', 'baseline_rbf8_em':
+        schedule.run_name, the trainer's run id)."""
         return self.folder / 'policies' / run_name / str(seed)
 
     # --- the executor ------------------------------------------------------------------------
@@ -216,17 +220,16 @@ class Campaign:
             for m in p.models.ids:
                 if not self.metrics_path(m).is_file():
                     self.submit('evaluation', m, jobs.evaluation_job, ctx, m, models.get(m))
-        for stage, runs, iterations, em_config in self.policy_runs():
+        for stage, runs, iterations in self.policy_runs():
             if want(stage):
-                for m, method, seed in runs:
-                    run_name = m + (f'_{em_config}_em' if em_config else '')
-                    if not (self.policy_dir(run_name, seed) / 'run.json').is_file():
-                        self.submit(stage, f'{run_name}/{seed}', jobs.policy_job, ctx, stage, m,
-                                    method, seed, iterations, em_config,
-                                    models.get(m, ds))
+                for r in runs:
+                    if not (self.policy_dir(r.run_name, r.seed) / 'run.json').is_file():
+                        self.submit(stage, r.item, jobs.policy_job, ctx, stage, r.model_id,
+                                    r.method, r.seed, iterations, r.em_config,
+                                    models.get(r.model_id, ds))
 
     def policy_runs(self):
-        """(stage, [(model id, method, seed)], iterations, em_config) of the policy stages."""
+        """(stage, [schedule.PolicyRun], iterations) of the policy stages."""
         return schedule.policy_runs(self.profile)
 
     # --- progress, from the jobs' events (the client's event thread) ---------------------------
@@ -298,12 +301,11 @@ class Campaign:
                     workers=self.jobs, stages=todo)
         board = self.board
         board.campaign(len(todo))
-        for stage, runs, iterations, _ in self.policy_runs():
+        for stage, runs, iterations in self.policy_runs():
             self._episodes[stage] = EpisodeJobs(
                 board, self.rates,
                 f'{method_rate(stage)}_episode/b{self.profile.em.batch_size}',
-                {f'{m}{"_paper_em" if stage == "faithful_em" else ""}/{s}':
-                 iterations * self.profile.em.batch_size for m, _, s in runs},
+                {r.item: iterations * self.profile.em.batch_size for r in runs},
                 self.jobs, self.update_eta)
             self._episodes[stage].stage = stage
         t_run = time.monotonic()
@@ -491,7 +493,7 @@ class Campaign:
             return 1
         if stage in ('models', 'evaluation'):
             return len(p.models.ids)
-        return next(len(r) for s, r, _, _ in self.policy_runs() if s == stage)
+        return next(len(r) for s, r, _ in self.policy_runs() if s == stage)
 
     # --- stages ------------------------------------------------------------------------------
     def stage_dataset(self):
@@ -543,9 +545,10 @@ class Campaign:
         return self._policy_stage('baseline')
 
     def stage_faithful_em(self):
-        """The EM configuration of eqs. (5)/(6) as written (em_trainer.em.em_config_overrides
-        'paper') on every model, for the profile's faithful_em.seeds: does the model ranking
-        survive the tuned defaults?"""
+        """The EM configurations of the profile's faithful_em.configs (em_trainer.em
+        .em_config_overrides: 'paper', eqs. (5)/(6) as written, or one change at a time) on
+        every model, for the profile's faithful_em.seeds: does the model ranking survive the tuned
+        defaults?"""
         if not self.profile.faithful_em.seeds:
             return {'skipped': True}
         return self._policy_stage('faithful_em')

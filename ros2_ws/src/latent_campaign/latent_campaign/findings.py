@@ -212,9 +212,14 @@ def data_efficiency(a):
         if de.get('best_latent_model') and 'baseline_episodes' not in de:
             return 'n/a (no baseline run)', UNDERPOWERED
         return 'n/a (no latent model reached the reward target)', DISAGREES
+    # against the strongest of the baseline kinds (v1: the only one, 'white', named nowhere)
+    kind = de.get('baseline_kind', 'white')
+    named = '' if kind == 'white' else f'{kind} '
     if ratio is not None:
-        return f'{ratio:.1f}x fewer episodes to the target', AGREES if ratio >= 10 else DISAGREES
-    text = (f'at least {bound:.1f}x (the baseline never reached the target in '
+        return (f'{ratio:.1f}x fewer episodes to the target' +
+                (f' than the {named}baseline' if named else ''),
+                AGREES if ratio >= 10 else DISAGREES)
+    text = (f'at least {bound:.1f}x (the {named}baseline never reached the target in '
             f"{de.get('baseline_episodes')} episodes)")
     # A baseline that stopped before 10x the latent episodes cannot show the claim either way.
     return text, AGREES if bound >= 10 else UNDERPOWERED

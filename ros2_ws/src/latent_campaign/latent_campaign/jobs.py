@@ -28,6 +28,7 @@ from pathlib import Path
 import subprocess
 import time
 
+from latent_campaign import schedule
 from latent_campaign.processes import (
     STOP,
     Interrupted,
@@ -343,7 +344,7 @@ def policy_job(ctx: JobContext, stage: str, model_id: str, method: str, seed: in
 
     from latent_campaign.tasks import TRAIN_POLICY, GoalFailed
     p, stop = ctx.profile, JobStop(ctx)
-    run_name = model_id + (f'_{em_config}_em' if em_config else '')
+    run_name = schedule.run_name(model_id, em_config)
     key = f'{run_name}/{seed}'
     out = ctx.root / 'policies' / run_name / str(seed)
     if (out / 'run.json').is_file():

@@ -127,9 +127,15 @@ class PoliciesConfig:
     """4. The latent EM runs: every model x seed."""
 
     seeds: tuple[int, ...] = (0, 1, 2)
+    label_budgets: tuple[int, ...] = (600, 1200)
+    """Episode budgets at which the report gives each model's label as well (the maximum of
+    the seed-averaged curve over the iterations within the budget)."""
 
     def __post_init__(self) -> None:
         _seeds(self.seeds, allow_empty=False)
+        if any(b < 1 for b in self.label_budgets):
+            raise ValueError(f'label_budgets must be episodes >= 1, got '
+                             f'{list(self.label_budgets)}')
 
 
 @dataclass(frozen=True)
@@ -141,22 +147,36 @@ class BaselineConfig:
     """EM iterations of each baseline run (0: em.iterations, the latent runs' budget)."""
     seeds: tuple[int, ...] = ()
     """Seeds of the baseline (empty: policies.seeds)."""
+    kinds: tuple[str, ...] = ('white',)
+    """Trajectory-space baseline kinds, each run on the baseline seeds for the baseline's
+    budget (em_trainer.baseline: 'white', v1's 553 velocities; 'rbf<K>', K radial-basis
+    weights per joint); data efficiency is reported against each."""
 
     def __post_init__(self) -> None:
         if self.iterations < 0:
             raise ValueError(f'iterations must be >= 0, got {self.iterations}')
         _seeds(self.seeds, allow_empty=True)
+        if not self.kinds or len(set(self.kinds)) != len(self.kinds):
+            raise ValueError(f'kinds must be distinct baseline kinds, got {list(self.kinds)}')
 
 
 @dataclass(frozen=True)
 class FaithfulEMConfig:
-    """6. EM with eqs. (5)/(6) as written (em_config 'paper') on every model."""
+    """6. EM with eqs. (5)/(6) as written (em_config 'paper'), or one change at a time, on
+    every model."""
 
     seeds: tuple[int, ...] = ()
-    """Seeds of the comparison (empty: the stage is skipped)."""
+    """Seeds of the comparison (each of ``configs`` on every model; empty: the stage is
+    skipped)."""
+    configs: tuple[str, ...] = ('paper',)
+    """Named EM configurations of the stage (em_trainer.em.EM_CONFIGS: 'paper', v1's eqs.
+    (5)/(6) as written; 'paper_same_m_updates', 'kl_weight_1', ...: one change at a time)."""
 
     def __post_init__(self) -> None:
         _seeds(self.seeds, allow_empty=True)
+        if not self.configs or len(set(self.configs)) != len(self.configs):
+            raise ValueError(f'configs must be distinct EM configuration names, got '
+                             f'{list(self.configs)}')
 
 
 @dataclass(frozen=True)
@@ -494,6 +514,8 @@ LEGACY_FIELDS = {
     'reward_target': 'em.reward_target', 'baseline': 'baseline.enabled',
     'baseline_iterations': 'baseline.iterations', 'baseline_seeds': 'baseline.seeds',
     'faithful_seeds': 'faithful_em.seeds', 'execution_mode': 'simulator.execution_mode',
+    'baseline_kinds': 'baseline.kinds', 'faithful_em_configs': 'faithful_em.configs',
+    'label_budgets': 'policies.label_budgets',
 }
 # Flat fields that configured nothing: the train config's batch size applied (256), and
 # ``extra`` was never read.

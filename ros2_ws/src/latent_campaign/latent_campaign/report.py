@@ -21,7 +21,6 @@ LABEL = 'label'
 read with Figure 3, which plots the mean over the seeds)."""
 LABEL_MAX_OVER_SEEDS = 'label_max_over_seeds'
 """Sensitivity variant: the maximum over seeds of each seed's maximum (biased upward)."""
-FAITHFUL_SUFFIX = '_paper_em'
 
 
 def _nan(v):
@@ -50,19 +49,75 @@ def first_crossing(episodes: np.ndarray, curve: np.ndarray, target: float) -> in
     return int(episodes[hit[0]]) if hit.size else -1
 
 
-def labels(runs: list[dict], target: float) -> dict[str, Any]:
-    """The label and its variants from a model's runs (one per seed)."""
+LEVEL_OFF_WINDOW = 5
+"""Iterations K of the level-off rule (:func:`levels_off`): 240 episodes at N = 48, a fifth
+of the study's 1200-episode budget."""
+LEVEL_OFF_GAIN = 0.01
+"""Reward gain below which a curve counts as levelled off: about the standard error of the
+difference of two 5-iteration means of a 3-seed curve at N = 48 (0.016 for rewards of std
+~0.3), so a curve still rising by 0.002 per iteration (0.05 per window) is not called flat."""
+LEVEL_OFF_RULE = (
+    f"a model's seed-averaged learning curve has levelled off when its mean over the last "
+    f'{LEVEL_OFF_WINDOW} iterations exceeds its mean over the {LEVEL_OFF_WINDOW} iterations '
+    f'before by less than {LEVEL_OFF_GAIN} (mean reward); a run of fewer than '
+    f'{2 * LEVEL_OFF_WINDOW} iterations is not judged')
+
+
+def budget_label(episodes: np.ndarray, curve: np.ndarray, budget: int) -> float:
+    """The label the run would have had with ``budget`` episodes: the maximum of ``curve``
+    over the iterations whose cumulative episodes are within the budget; NaN when the run
+    stopped before the budget (its last iteration ends below it) or none fits."""
+    episodes = np.asarray(episodes)
+    keep = episodes <= budget
+    if not len(episodes) or episodes[-1] < budget or not keep.any():
+        return math.nan
+    return float(np.asarray(curve)[keep].max())
+
+
+def curve_auc(episodes: np.ndarray, curve: np.ndarray) -> float:
+    """The area under the learning curve per episode: each iteration's mean reward weighted
+    by its episodes, over all episodes (the mean reward of every training episode when the
+    curve is the per-iteration batch mean); NaN for an empty curve."""
+    episodes = np.asarray(episodes, np.float64)
+    if not len(episodes):
+        return math.nan
+    widths = np.diff(episodes, prepend=0.0)
+    return float(np.dot(widths, np.asarray(curve, np.float64)) / episodes[-1])
+
+
+def levels_off(curve, window: int = LEVEL_OFF_WINDOW,
+               threshold: float = LEVEL_OFF_GAIN) -> dict[str, Any]:
+    """:data:`LEVEL_OFF_RULE` applied to ``curve`` (one value per iteration): {'gain': the mean
+    of the last ``window`` values minus the mean of the ``window`` before, 'levelled_off':
+    gain < threshold}; both None when the curve has fewer than 2 ``window`` values."""
+    c = np.asarray(curve, np.float64)
+    if len(c) < 2 * window:
+        return {'gain': None, 'levelled_off': None}
+    gain = float(c[-window:].mean() - c[-2 * window:-window].mean())
+    return {'gain': gain, 'levelled_off': bool(gain < threshold)}
+
+
+def labels(runs: list[dict], target: float, budgets: tuple[int, ...] = ()) -> dict[str, Any]:
+    """The label and its variants from a model's runs (one per seed): at each of ``budgets``
+    (``label_at_<B>``), the area under the curve per episode (``auc``) and the level-off rule
+    on the seed-averaged curve (``last_gain``, ``levelled_off``)."""
+    at = {f'label_at_{b}': math.nan for b in budgets}
     if not runs:
         return {LABEL: math.nan, LABEL_MAX_OVER_SEEDS: math.nan, 'label_per_seed': [],
-                'curve_per_seed': [], 'n_seeds': 0, 'episodes_to_target': -1}
+                'curve_per_seed': [], 'n_seeds': 0, 'episodes_to_target': -1, **at,
+                'auc': math.nan, 'last_gain': None, 'levelled_off': None}
     eps, mean, _ = seed_averaged(runs)
     n = len(eps)
+    flat = levels_off(mean)
     return {LABEL: float(mean.max()),
             # each seed's curve (cut to the shortest): the seed bootstrap resamples these
             'curve_per_seed': [[float(v) for v in r['mean_rewards'][:n]] for r in runs],
             LABEL_MAX_OVER_SEEDS: float(max(max(r['mean_rewards']) for r in runs)),
             'label_per_seed': [float(max(r['mean_rewards'])) for r in runs],
-            'n_seeds': len(runs), 'episodes_to_target': first_crossing(eps, mean, target)}
+            'n_seeds': len(runs), 'episodes_to_target': first_crossing(eps, mean, target),
+            **{f'label_at_{b}': budget_label(eps, mean, b) for b in budgets},
+            'auc': curve_auc(eps, mean), 'last_gain': flat['gain'],
+            'levelled_off': flat['levelled_off']}
 
 
 def model_rows(folder: Path, profile, run_suffix: str = '') -> list[dict[str, Any]]:
@@ -83,7 +138,8 @@ def model_rows(folder: Path, profile, run_suffix: str = '') -> list[dict[str, An
                'm_loss': _nan(losses.get('m_loss'))}
         row.update({k: _nan(metrics['measures'].get(k)) for k in
                     ('dip', 'dir', 'l3_mse', 'l3_rmse_x1000', 'precision', 'recall')})
-        row.update(labels(load_runs(folder, model_id + run_suffix), profile.em.reward_target))
+        row.update(labels(load_runs(folder, model_id + run_suffix), profile.em.reward_target,
+                          tuple(profile.policies.label_budgets)))
         rows.append(row)
     return rows
 
@@ -104,39 +160,92 @@ def correlation_tables(rows: list[dict], label: str = LABEL) -> dict[str, Any]:
         return {'family_tables': {}, 'ard_table': [], 'analysis_error': str(e)}
 
 
-def data_efficiency(rows: list[dict], base: list[dict], profile) -> dict[str, Any]:
+def baseline_runs(folder: Path, profile) -> dict[str, list[dict]]:
+    """{baseline kind: its runs} for the profile's baseline.kinds (policies/baseline/ for
+    'white', policies/baseline_<kind>_em/ for the others)."""
+    from latent_campaign.schedule import baseline_em_config, run_name
+    return {kind: load_runs(folder, run_name('baseline', baseline_em_config(kind)))
+            for kind in profile.baseline.kinds}
+
+
+def _against_baseline(base: list[dict], best: dict | None, target: float,
+                      latent_budget: int) -> dict[str, Any]:
+    """Episodes to the target of one baseline's seed-averaged curve and the ratio to the best
+    latent model's; also its best mean reward within the latent runs' budget."""
+    eps, mean, _ = seed_averaged(base)
+    hit = first_crossing(eps, mean, target)
+    d: dict[str, Any] = dict(baseline_seeds=len(base), baseline_episodes=int(eps[-1]),
+                             baseline_max_average_reward=float(mean.max()),
+                             baseline_episodes_to_target=hit if hit >= 0 else None)
+    if best:
+        if hit >= 0:
+            d['ratio'] = hit / best['episodes_to_target']
+        else:  # not reaching the target in its whole run counts as needing more
+            d['ratio_at_least'] = int(eps[-1]) / best['episodes_to_target']
+    within = eps <= latent_budget
+    d['baseline_max_within_latent_budget'] = float(mean[within].max()) if within.any() \
+        else math.nan
+    return d
+
+
+def data_efficiency(rows: list[dict], base: list[dict] | dict[str, list[dict]],
+                    profile) -> dict[str, Any]:
     """Episodes to the reward target on the seed-averaged curves: the best latent model (the
-    one reaching it first) vs the trajectory-space baseline (which may run longer)."""
+    one reaching it first) vs each trajectory-space baseline kind (which may run longer;
+    ``base``: {kind: runs}, or the runs of the one 'white' baseline).  The top-level
+    baseline_* fields and the ratio are the strongest baseline's (``baseline_kind``: the one
+    reaching the target in the fewest episodes, else the highest best reward), so the
+    data-efficiency finding is judged against it; ``baselines`` has every kind's."""
     target = profile.em.reward_target
+    kinds = base if isinstance(base, dict) else {'white': base}
     reached = [r for r in rows if r['episodes_to_target'] >= 0]
     best = min(reached, key=lambda r: r['episodes_to_target']) if reached else None
+    budget = profile.em.iterations * profile.em.batch_size
     de: dict[str, Any] = {'reward_target': target,
-                          'latent_budget': profile.em.iterations * profile.em.batch_size,
+                          'latent_budget': budget,
                           'best_latent_model': best['model_id'] if best else None,
                           'best_latent_episodes_to_target':
                               best['episodes_to_target'] if best else None}
-    if base:
-        eps, mean, _ = seed_averaged(base)
-        hit = first_crossing(eps, mean, target)
-        de.update(baseline_seeds=len(base), baseline_episodes=int(eps[-1]),
-                  baseline_max_average_reward=float(mean.max()),
-                  baseline_episodes_to_target=hit if hit >= 0 else None)
-        if best:
-            if hit >= 0:
-                de['ratio'] = hit / best['episodes_to_target']
-            else:  # not reaching the target in its whole run counts as needing more
-                de['ratio_at_least'] = int(eps[-1]) / best['episodes_to_target']
+    each = {k: _against_baseline(runs, best, target, budget) for k, runs in kinds.items()
+            if runs}
+    if each:
+        def strength(k: str):
+            hit = each[k]['baseline_episodes_to_target']
+            return (hit is None, hit or 0, -each[k]['baseline_max_average_reward'])
+        strongest = min(each, key=strength)
+        de.update({k: v for k, v in each[strongest].items()
+                   if k != 'baseline_max_within_latent_budget'})
+        de['baseline_kind'] = strongest
+        de['baselines'] = [{'kind': k, **v} for k, v in each.items()]
     return de
 
 
-def faithful_comparison(folder: Path, profile, rows: list[dict]) -> dict[str, Any] | None:
-    """EM as eqs. (5)/(6) are written (em_config 'paper') against the tuned defaults: the
-    model ranking (Spearman over the labels) and the sign of every correlation finding."""
+def em_config_changes(name: str, batch_size: int) -> str:
+    """What a named EM configuration changes from the tuned defaults, from
+    em_trainer.em.em_config_overrides itself: 'field tuned -> this; ...' and the M-step's Adam
+    steps per iteration once its buffer is full."""
+    import dataclasses
+
+    from em_trainer.em import EMConfig, em_config_overrides, m_step_updates
+    tuned = EMConfig(batch_size=batch_size, **em_config_overrides('', batch_size))
+    this = dataclasses.replace(tuned, **em_config_overrides(name, batch_size))
+    a, b = tuned.to_dict(), this.to_dict()
+    parts = [f'{k} {a[k]} -> {b[k]}' for k in a if a[k] != b[k]]
+    return '; '.join(parts + [f'M-step updates {m_step_updates(tuned)} -> '
+                              f'{m_step_updates(this)}'])
+
+
+def faithful_comparison(folder: Path, profile, rows: list[dict],
+                        em_config: str = 'paper') -> dict[str, Any] | None:
+    """EM in a named configuration (em_config 'paper': eqs. (5)/(6) as written, or one of its
+    changes alone) against the tuned defaults: the model ranking (Spearman over the labels)
+    and the sign of every correlation finding."""
     from latent_campaign.findings import FINDINGS, cell
     from latent_campaign.prediction import spearman
+    from latent_campaign.schedule import run_name
     if not profile.faithful_em.seeds:
         return None
-    faithful = model_rows(folder, profile, FAITHFUL_SUFFIX)
+    faithful = model_rows(folder, profile, run_name('', em_config))
     both = [(t, f) for t, f in zip(rows, faithful)
             if math.isfinite(t[LABEL]) and math.isfinite(f[LABEL])]
     if len(both) < 3:
@@ -163,7 +272,11 @@ def faithful_comparison(folder: Path, profile, rows: list[dict]) -> dict[str, An
         signs.append({'finding': fd.text, 'tuned': t_txt, 'paper_em': f_txt,
                       'tuned_verdict': t_v, 'paper_em_verdict': f_v,
                       'sign_survives': survives})
-    return {'seeds': seeds, 'n_models': len(both),
+    return {'em_config': em_config,
+            'changes': em_config_changes(em_config, profile.em.batch_size),
+            'seeds': seeds, 'n_models': len(both),
+            'best_label': max(f[LABEL] for _, f in both),
+            'mean_label': float(np.mean([f[LABEL] for _, f in both])),
             'spearman_same_seeds': rho_same, 'spearman_same_seeds_p': p_same,
             'spearman_vs_label': rho_all, 'spearman_vs_label_p': p_all,
             'models': [{'model_id': t['model_id'], 'tuned_label': t[LABEL],
@@ -176,12 +289,37 @@ def analyse(folder: Path, profile) -> dict[str, Any]:
     rows = model_rows(folder, profile)
     out: dict[str, Any] = {'models': rows, 'measures': list(MEASURES), 'label': LABEL,
                            'em_config': 'tuned'}
-    base = load_runs(folder, 'baseline')
-    out['baseline'] = base
-    out['data_efficiency'] = data_efficiency(rows, base, profile)
+    kinds = baseline_runs(folder, profile)
+    out['baseline'] = kinds.get('white', [])
+    out['baselines'] = {k: runs for k, runs in kinds.items() if k != 'white'}
+    out['data_efficiency'] = data_efficiency(rows, kinds, profile)
     out.update(analysis_from_rows(rows, out['data_efficiency']))
-    out['faithful_em'] = faithful_comparison(folder, profile, rows)
+    out['curves'] = curve_summary(rows, profile)
+    comparisons = [faithful_comparison(folder, profile, rows, c)
+                   for c in profile.faithful_em.configs]
+    out['faithful_em'] = comparisons[0] if comparisons else None
+    out['faithful_em_configs'] = [c for c in comparisons[1:] if c]
     return out
+
+
+BEST_MODELS = 3
+"""The models whose curves the level-off rule is reported for first (the highest labels)."""
+
+
+def curve_summary(rows: list[dict], profile) -> dict[str, Any]:
+    """The labels' budget dependence: the level-off rule, whether the best models' curves
+    levelled off, and how many of all did."""
+    judged = [r for r in rows if r.get('levelled_off') is not None]
+    best = sorted((r for r in rows if math.isfinite(r[LABEL])), key=lambda r: r[LABEL],
+                  reverse=True)[:BEST_MODELS]
+    return {'rule': LEVEL_OFF_RULE, 'budget': profile.em.iterations * profile.em.batch_size,
+            'label_budgets': list(profile.policies.label_budgets),
+            'best_models': [{'model_id': r['model_id'], LABEL: r[LABEL],
+                             'last_gain': r.get('last_gain'),
+                             'levelled_off': r.get('levelled_off')} for r in best],
+            'best_levelled_off': bool(best) and all(r.get('levelled_off') for r in best),
+            'levelled_off': sum(bool(r.get('levelled_off')) for r in judged),
+            'judged': len(judged)}
 
 
 def analysis_from_rows(rows: list[dict], de: dict[str, Any]) -> dict[str, Any]:
@@ -249,22 +387,31 @@ def _figures(folder: Path, out: Path, a: dict) -> dict[str, str]:
     import matplotlib
     matplotlib.use('Agg')
     rows = a['models']
-    base = a.get('baseline', [])
-    figs = {'figure3': _figure3_learning_curves(folder, out, a, rows, base),
+    bases = {k: runs for k, runs in {'white': a.get('baseline', []),
+                                     **(a.get('baselines') or {})}.items() if runs}
+    figs = {'figure3': _figure3_learning_curves(folder, out, a, rows, bases),
             'figure4': _figure4_dip_dir(out, rows),
             'figure5': _figure5_precision_recall(out, rows)}
-    if base:
-        figs['baseline'] = _figure_baseline(folder, out, a, rows, base)
+    if bases:
+        figs['baseline'] = _figure_baseline(folder, out, a, rows, bases)
     training = _figure_training_curves(folder, out, rows)
     if training is not None:
         figs['training'] = training
     return figs
 
 
+def _baseline_name(kind: str) -> str:
+    """A baseline kind's legend ('white' keeps v1's 'trajectory-space baseline')."""
+    return 'trajectory-space baseline' if kind == 'white' else f'{kind} trajectory baseline'
+
+
+_BASELINE_STYLES = ('--', ':', '-.')
+
+
 def _figure3_learning_curves(folder: Path, out: Path, a: dict, rows: list[dict],
-                             base: list[dict]) -> str:
-    """Figure 3: mean reward vs episodes per family (mean and std over seeds), with the
-    trajectory-space baseline over the latent runs' budget."""
+                             bases: dict[str, list[dict]]) -> str:
+    """Figure 3: mean reward vs episodes per family (mean and std over seeds), with each
+    trajectory-space baseline kind over the latent runs' budget."""
     import matplotlib.pyplot as plt
     fams = [f for f in ('vae', 'infogan') if any(r['family'] == f for r in rows)]
     fig, axes = plt.subplots(1, max(1, len(fams)), figsize=(6 * max(1, len(fams)), 4),
@@ -277,10 +424,11 @@ def _figure3_learning_curves(folder: Path, out: Path, a: dict, rows: list[dict],
             eps, m, sd = seed_averaged(runs)
             ax.plot(eps, m, label=r['model_id'])
             ax.fill_between(eps, m - sd, m + sd, alpha=0.15)
-        if base:  # the baseline over the latent runs' budget (its whole run: figure_baseline)
+        # the baselines over the latent runs' budget (their whole runs: figure_baseline)
+        for (kind, base), ls in zip(bases.items(), _BASELINE_STYLES * len(bases)):
             eps, m, _ = seed_averaged(base)
             keep = eps <= a['data_efficiency'].get('latent_budget', eps[-1])
-            ax.plot(eps[keep], m[keep], 'k--', label='trajectory-space baseline')
+            ax.plot(eps[keep], m[keep], 'k' + ls, label=_baseline_name(kind))
         ax.set_title(f'{fam}: mean reward vs episodes (mean and std over seeds)')
         ax.set_xlabel('episodes')
         ax.set_ylabel('mean reward')
@@ -320,13 +468,14 @@ def _figure5_precision_recall(out: Path, rows: list[dict]) -> str:
 
 
 def _figure_baseline(folder: Path, out: Path, a: dict, rows: list[dict],
-                     base: list[dict]) -> str:
-    """Data efficiency: the baseline's whole run against the best latent model's curve."""
+                     bases: dict[str, list[dict]]) -> str:
+    """Data efficiency: each baseline's whole run against the best latent model's curve."""
     import matplotlib.pyplot as plt
     fig, ax = plt.subplots(figsize=(6, 4))
-    eps, m, sd = seed_averaged(base)
-    ax.plot(eps, m, 'k', label=f'trajectory-space baseline ({len(base)} seeds)')
-    ax.fill_between(eps, m - sd, m + sd, color='k', alpha=0.15)
+    for (kind, base), ls in zip(bases.items(), ('-',) + _BASELINE_STYLES * len(bases)):
+        eps, m, sd = seed_averaged(base)
+        ax.plot(eps, m, 'k' + ls, label=f'{_baseline_name(kind)} ({len(base)} seeds)')
+        ax.fill_between(eps, m - sd, m + sd, color='k', alpha=0.15)
     best = max((r for r in rows if math.isfinite(r[LABEL])), key=lambda r: r[LABEL],
                default=None)
     if best:
@@ -463,11 +612,31 @@ def _faithful_md(a: dict) -> str:
         return 'Not run in this profile (faithful_em.seeds is empty).'
     if 'error' in fe:
         return f"n/a ({fe['error']})"
-    return (f"EM with eqs. (5)/(6) as written (KL weight 1, raw advantage A = r - V(z), no "
+    configs = [fe] + [c for c in a.get('faithful_em_configs') or [] if 'error' not in c]
+    text = (f"EM with eqs. (5)/(6) as written (KL weight 1, raw advantage A = r - V(z), no "
             f"hard trust region, M-step on the current batch) on seed(s) {fe['seeds']}, "
             'against the tuned defaults that produced the labels above (kl_coef 0.5, '
             'standardised advantages, 1-nat trust region, 512-scene M-step buffer, tuned on '
-            'grid models).\n\n' +
+            'grid models).\n\n')
+    if fe.get('em_config', 'paper') != 'paper' or len(configs) > 1:
+        text = (f"EM in named configurations on seed(s) {fe['seeds']} against the tuned "
+                "defaults that produced the labels above, one change at a time "
+                "(em_trainer.em.em_config_overrides; 'paper' is eqs. (5)/(6) as written with "
+                "the default 12 M-step epochs, i.e. fewer M-step updates as well).\n\n" +
+                _table([{**c, 'sign_survives': sum(bool(f['sign_survives'])
+                                                   for f in c['findings']),
+                         'of': len(c['findings'])} for c in configs],
+                       ['em_config', 'changes', 'best_label', 'mean_label',
+                        'spearman_same_seeds', 'spearman_same_seeds_p', 'sign_survives', 'of'],
+                       ['em_config', 'changes from the tuned defaults', 'best label',
+                        'mean label', 'Spearman vs tuned (same seeds)', 'p',
+                        'finding signs kept', 'of']) + '\n\n')
+    return text + '\n\n'.join(_faithful_detail_md(c, len(configs) > 1) for c in configs)
+
+
+def _faithful_detail_md(fe: dict, titled: bool) -> str:
+    """One configuration's ranking and finding signs against the tuned labels."""
+    return ((f"**{fe.get('em_config', 'paper')}**\n\n" if titled else '') +
             _table([{'Spearman (same seeds)': fe['spearman_same_seeds'],
                      'p': fe['spearman_same_seeds_p'],
                      'Spearman (vs the 3-seed label)': fe['spearman_vs_label'],
@@ -529,6 +698,8 @@ def write_report(folder: Path, profile) -> Path:
     _csv(out / 'table5_l3.csv', rows, TABLE5_COLUMNS)
     _csv(out / 'models.csv', rows, ALL_MEASURES_COLUMNS)
     _csv(out / 'findings.csv', a['findings'], FINDINGS_COLUMNS)
+    if a.get('curves'):
+        _csv(out / 'labels_at_budgets.csv', rows, _budget_columns(a['curves']))
     if a.get('sensitivity'):
         _csv(out / 'sensitivity.csv', a['sensitivity'], SENSITIVITY_COLUMNS)
     corr_md = _correlation_tables_md(out, a)
@@ -545,6 +716,7 @@ def write_report(folder: Path, profile) -> Path:
           '## Table 6: ARD lambda (lower = more relevant)', '',
           _SPREAD_NOTE, '',
           _table(ard, TABLE6_COLUMNS) if ard else 'n/a', '',
+          *_curves_md(a, rows),
           *_data_efficiency_md(a.get('data_efficiency', {})),
           *_figures_md(figs),
           *_replay_md(folder),
@@ -600,8 +772,44 @@ def _measures_md(rows: list[dict]) -> list[str]:
 
 
 def _data_efficiency_md(de: dict) -> list[str]:
+    top = {k: v for k, v in de.items() if k != 'baselines'}
+    each = de.get('baselines') or []
     return ['## Data efficiency: latent EM vs the trajectory-space baseline', '',
-            _table([de], list(de)) if de else 'n/a', '']
+            _table([top], list(top)) if de else 'n/a', '',
+            *(['Every baseline kind (em_trainer.baseline: white, the 553 velocities; rbf<K>, '
+               'K radial-basis weights per joint), each with the same episode budget; the row '
+               'above is the strongest (fewest episodes to the target, else the highest best '
+               'reward), which the finding is judged against.', '',
+               _table(each, ['kind', 'baseline_seeds', 'baseline_episodes',
+                             'baseline_max_average_reward',
+                             'baseline_max_within_latent_budget',
+                             'baseline_episodes_to_target', 'ratio', 'ratio_at_least']), '']
+              if len(each) > 1 else [])]
+
+
+def _curves_md(a: dict, rows: list[dict]) -> list[str]:
+    """The labels at fixed budgets, the area under the curve and the level-off rule."""
+    cs = a.get('curves')
+    if not cs:
+        return []
+    best = ', '.join(f"{b['model_id']} ({_fmt(b['last_gain'])}"
+                     f"{', levelled off' if b['levelled_off'] else ''})"
+                     for b in cs['best_models'])
+    verdict = ('have levelled off' if cs['best_levelled_off'] else
+               'have not all levelled off: the labels are budget-limited')
+    return ['## Labels at fixed budgets and the level-off rule', '',
+            f"The label at a budget is the maximum of the seed-averaged curve over the "
+            f"iterations within that many episodes (n/a: the run is shorter); auc is the area "
+            f"under the seed-averaged curve per episode (the mean reward of all "
+            f"{cs['budget']} training episodes).  Rule: {cs['rule']}.  The best models' "
+            f"curves (gain over the last window: {best}) {verdict}; "
+            f"{cs['levelled_off']} of {cs['judged']} curves have.", '',
+            _table(rows, _budget_columns(cs)), '']
+
+
+def _budget_columns(cs: dict) -> list[str]:
+    return ['model_id', LABEL, *(f'label_at_{b}' for b in cs['label_budgets']), 'auc',
+            'last_gain', 'levelled_off']
 
 
 def _figures_md(figs: dict[str, str]) -> list[str]:

@@ -38,12 +38,14 @@ campaign's wall time: the stages overlap, the projection is not their sum.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Callable
+from typing import Callable, NamedTuple
 
 STAGE_ORDER = ('dataset', 'models', 'evaluation', 'policies', 'baseline', 'faithful_em',
                'analysis', 'report')
 JOB_STAGES = STAGE_ORDER[:6]
 POLICY_STAGES = ('policies', 'baseline', 'faithful_em')
+STAGE_METHOD = {'baseline': 'baseline', 'faithful_em': 'faithful'}
+"""A policy stage's rate key prefix (<method>_episode/b<B>); 'latent' for 'policies'."""
 
 RateGet = Callable[[str], 'float | None']
 
@@ -69,19 +71,68 @@ def priority(stage: str) -> int:
     return len(STAGE_ORDER) - STAGE_ORDER.index(stage)
 
 
-def policy_runs(profile) -> list[tuple[str, list[tuple[str, str, int]], int, str]]:
-    """(stage, [(model id, method, seed)], iterations, em_config) of the policy stages (the
-    campaign's Campaign.policy_runs and the projection's schedule)."""
+class PolicyRun(NamedTuple):
+    """One policy run of a policy stage: its model ('baseline' for the trajectory-space
+    baseline), method, seed and named EM configuration ('' the tuned defaults)."""
+
+    model_id: str
+    method: str
+    seed: int
+    em_config: str = ''
+
+    @property
+    def run_name(self) -> str:
+        return run_name(self.model_id, self.em_config)
+
+    @property
+    def item(self) -> str:
+        return f'{self.run_name}/{self.seed}'
+
+
+def run_name(model_id: str, em_config: str = '') -> str:
+    """policies/<run name>/: the model id ('baseline'), '_<em_config>_em' appended for a
+    non-default EM configuration (the em_trainer node's run id: 'VAE1_paper_em',
+    'baseline_rbf8_em')."""
+    return model_id + (f'_{em_config}_em' if em_config not in ('', 'tuned') else '')
+
+
+def baseline_em_config(kind: str) -> str:
+    """The em_config of a trajectory-space baseline kind: '' for 'white' (v1's run name
+    'baseline'), the kind itself for 'rbf<K>' (ValueError for an unknown kind)."""
+    from em_trainer.actions import basis_of_kind
+    return kind if basis_of_kind(kind) else ''
+
+
+def check_policy_configs(profile) -> None:
+    """ValueError naming a baseline kind or faithful EM configuration of ``profile`` that the
+    em_trainer would refuse (checked when a campaign opens, not when its job runs)."""
+    from em_trainer.em import em_config_overrides
+    for kind in profile.baseline.kinds:
+        baseline_em_config(kind)
+    for name in profile.faithful_em.configs:
+        if 'trajectory_basis' in em_config_overrides(name, profile.em.batch_size):
+            raise ValueError(f'faithful_em.configs: {name!r} is a baseline kind, not an EM '
+                             'configuration of the latent EM')
+
+
+def policy_runs(profile) -> list[tuple[str, list[PolicyRun], int]]:
+    """(stage, runs, iterations) of the policy stages (the campaign's Campaign.policy_runs and
+    the projection's schedule): the latent runs; each baseline kind on the baseline seeds; each
+    faithful EM configuration on every model for the faithful seeds."""
     p = profile
-    out = [('policies', [(m, 'latent', s) for m in p.models.ids for s in p.policies.seeds],
-            p.em.iterations, '')]
+    out = [('policies', [PolicyRun(m, 'latent', s) for m in p.models.ids
+                                       for s in p.policies.seeds],
+            p.em.iterations)]
     if p.baseline.enabled:
-        out.append(('baseline', [('baseline', 'trajectory_space', s)
+        out.append(('baseline', [PolicyRun('baseline', 'trajectory_space', s,
+                                           baseline_em_config(kind))
+                                 for kind in p.baseline.kinds
                                  for s in p.baseline.seeds or p.policies.seeds],
-                    p.baseline.iterations or p.em.iterations, ''))
+                    p.baseline.iterations or p.em.iterations))
     if p.faithful_em.seeds:
-        out.append(('faithful_em', [(m, 'latent', s) for m in p.models.ids
-                                    for s in p.faithful_em.seeds], p.em.iterations, 'paper'))
+        out.append(('faithful_em', [PolicyRun(m, 'latent', s, c) for c in p.faithful_em.configs
+                                    for m in p.models.ids for s in p.faithful_em.seeds],
+                    p.em.iterations))
     return out
 
 
@@ -111,19 +162,17 @@ def plan_jobs(profile, stages: list[str], item_done: Callable[[str, str], bool] 
                                        (models[m],) if m in models else (),
                                        priority('evaluation'), model_id=m))
     showcases = []
-    for stage, runs, iterations, em_config in policy_runs(p):
+    for stage, runs, iterations in policy_runs(p):
         if stage not in stages:
             continue
         n = len(jobs)
-        for m, method, seed in runs:
-            run_name = m + (f'_{em_config}_em' if em_config else '')
-            item = f'{run_name}/{seed}'
-            if not done(stage, item):
-                dep = (models[m],) if m in models else ds if method != 'latent' else ()
-                jobs.append(PlannedJob(stage, item, 'policy', dep, priority(stage),
+        for r in runs:
+            if not done(stage, r.item):
+                m = r.model_id
+                dep = (models[m],) if m in models else ds if r.method != 'latent' else ()
+                jobs.append(PlannedJob(stage, r.item, 'policy', dep, priority(stage),
                                        model_id=m, iterations=iterations,
-                                       method='faithful' if em_config else
-                                       'baseline' if method != 'latent' else 'latent'))
+                                       method=STAGE_METHOD.get(stage, 'latent')))
         if len(jobs) > n:
             showcases.append(PlannedJob(f'{stage}_showcase', 'showcase', 'showcase', (),
                                         priority(stage)))

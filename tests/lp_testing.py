@@ -1,10 +1,12 @@
 """Helpers for graph tests (imported by conftest.py and by bench scripts)."""
 from __future__ import annotations
 
+from collections.abc import Callable
 import json
 import os
 from pathlib import Path
 import re
+import shutil
 import time
 
 from latent_campaign import processes
@@ -28,6 +30,27 @@ def claim_domain_for_test(index: int):
     return claim_domain_id(1 + (os.getpid() * 7 + index) % 100)
 
 
+def built_once(tmp_path_factory, name: str,
+               build: Callable[[Path], object]) -> tuple[Path, object]:
+    """``(folder, value)`` of a session-wide artefact that ``build(folder)`` makes (returning a
+    JSON value): built once per pytest run.  Under pytest-xdist every worker is a process of its
+    own with its own session fixtures; the first worker that needs the artefact builds it under
+    the workers' shared base folder while holding a file lock, the others wait on the lock and
+    use it (the pytest-xdist docs' "session-scoped fixture once" recipe).  Users only read it."""
+    if os.environ.get('PYTEST_XDIST_WORKER') is None:
+        folder = tmp_path_factory.mktemp(name)
+        return folder, build(folder)
+    from filelock import FileLock
+    root = tmp_path_factory.getbasetemp().parent  # shared by the workers of this run
+    folder, done = root / f'shared-{name}', root / f'shared-{name}.json'
+    with FileLock(str(root / f'shared-{name}.lock')):
+        if not done.is_file():
+            shutil.rmtree(folder, ignore_errors=True)  # a build that failed in another worker
+            folder.mkdir()
+            done.write_text(json.dumps({'value': build(folder)}))
+    return folder, json.loads(done.read_text())['value']
+
+
 def campaign_results(folder: Path) -> dict:
     """Every number a campaign keeps, as JSON values: metrics, learning curves (run.json; not
     the faithful-EM runs, whose curves were seen to differ between two runs) and the models'
@@ -39,12 +62,25 @@ def campaign_results(folder: Path) -> dict:
         if f.name != 'analysis.json':
             out[f'metrics/{f.stem}'] = json.loads(f.read_text())['measures']
     for f in sorted((folder / 'policies').glob('*/*/run.json')):
-        if not f.parent.parent.name.endswith('_paper_em'):
+        name = f.parent.parent.name  # a faithful-EM run: '<model>_<em_config>_em'
+        if not (name.endswith('_em') and not name.startswith('baseline')):
             out[str(f.relative_to(folder))] = json.loads(f.read_text())
     for f in sorted((folder / 'models').glob('*/spec.json')):
         spec = json.loads(f.read_text())
         out[str(f.relative_to(folder))] = [spec['final_losses'], spec.get('weights_sha256')]
     return json.loads(json.dumps(out))
+
+
+def write_run_json(folder: Path, name: str, seed: int, curve: list[float],
+                   batch: int = 10) -> None:
+    """policies/<name>/<seed>/run.json of a policy run with the learning curve ``curve`` (one
+    mean reward per iteration of ``batch`` episodes), as the campaign's policy job writes it."""
+    d = folder / 'policies' / name / str(seed)
+    d.mkdir(parents=True)
+    (d / 'run.json').write_text(json.dumps({
+        'model_id': name, 'seed': seed, 'mean_rewards': curve,
+        'episodes': [batch * (i + 1) for i in range(len(curve))],
+        'max_average_reward': max(curve), 'episodes_to_target': -1}))
 
 
 def domain_id_for_test(index: int) -> int:

@@ -66,6 +66,9 @@ def test_scores_equal_core_and_replay(graph, ros_client, tiny_models, demo_datas
     m = res.metrics
     assert m.model_id == 'VAE1' and m.latent_dim == 2
     assert all(np.isfinite([m.dip, m.dir, m.l3_mse, m.precision, m.recall]))
+    # Feedback (a topic) and the result (a service response) travel on separate channels, so
+    # the last feedback (progress 1.0, published before the result) may arrive after it.
+    ros_client.spin_until(lambda: bool(feedback) and feedback[-1].progress >= 1.0, 15.0)
     assert feedback and feedback[-1].progress == pytest.approx(1.0)
 
     # The same evaluation in-process with the cores gives the same numbers.

@@ -199,3 +199,36 @@ def test_smoothed_infogan_samples_smoothed_after_loading(tmp_path):
     assert constant.any()
     want = np.where(constant, m.scaler.center, _moving_average(raw, 5))
     np.testing.assert_allclose(smooth, want, rtol=1e-4, atol=1e-5)
+
+
+def test_sample_smoothing_trains_as_v1_and_smooths_only_the_loaded_model(tmp_path):
+    """TrainConfig.sample_smoothing (study v2) is not trained through: the weights equal an
+    unsmoothed run's bit for bit, and only the loaded model's samples are averaged (raw space,
+    constant elements kept)."""
+    ds = make_synthetic_dataset(128, seed=7)
+    base = grid.TrainConfig(epochs=2, lr=5e-4, batch_size=64)
+    training.train(GAN_SPEC, ds, tmp_path / 'raw', base, seed=1, device='cpu')
+    spec = training.train(GAN_SPEC, ds, tmp_path / 'smooth', base.replace(sample_smoothing=21),
+                          seed=1, device='cpu')
+    assert spec['train_config']['sample_smoothing'] == 21
+    raw_m, smooth_m = load_model(tmp_path / 'raw'), load_model(tmp_path / 'smooth')
+    for k, v in raw_m.module.state_dict().items():
+        assert torch.equal(v, smooth_m.module.state_dict()[k]), k
+    assert raw_m.module.generator.smoothing == 0 and smooth_m.module.generator.smoothing == 21
+    lat = raw_m.sample_prior(8, seed=0)
+    raw = raw_m.generate(lat).astype(np.float64)
+    constant = raw_m.scaler.inverse_half_range == 0
+    want = np.where(constant, raw_m.scaler.center, _moving_average(raw, 21))
+    np.testing.assert_allclose(smooth_m.generate(lat), want, rtol=1e-4, atol=1e-5)
+    with pytest.raises(ValueError, match='exclude'):
+        base.replace(generator_smoothing=5, sample_smoothing=21)
+    with pytest.raises(ValueError, match='sample_smoothing'):
+        base.replace(sample_smoothing=20)
+
+
+def test_study_v2_train_config_is_study_with_sample_smoothing():
+    for fam in (grid.FAMILY_VAE, grid.FAMILY_INFOGAN):
+        v1, v2 = grid.profile_config('study', fam), grid.profile_config('study_v2', fam)
+        want = 21 if fam == grid.FAMILY_INFOGAN else 0
+        assert v2 == v1.replace(sample_smoothing=want)
+    assert grid.grid('study_v2') == grid.grid('study')

@@ -108,7 +108,7 @@ def get_spec(model_id: str) -> ModelSpec:
 
 def grid(profile: str) -> tuple[ModelSpec, ...]:
     """The specs a profile trains: all 18 for 'paper' and 'study', QUICK_IDS for 'quick'."""
-    if profile in ('paper', 'study'):
+    if profile in ('paper', 'study', 'study_v2'):
         return PAPER_GRID
     if profile == 'quick':
         return tuple(_BY_ID[i] for i in QUICK_IDS)
@@ -155,6 +155,13 @@ class TrainConfig:
     evaluation smoothed InfoGAN samples by a 20-step moving average after the fact
     (``gan_smooth = 'res_gan20'``); here the generator is trained through the smoothing
     (GAN5 on the human-planner data, 20 epochs: no nearer the data, docs/infogan_diagnosis.md)."""
+    sample_smoothing: int = 0
+    """InfoGAN: moving-average window (steps, odd) on the raw trajectories along time, applied
+    to the trained generator's samples only (load_model), not in training; 0: none (v1).  The
+    authors' evaluation smoothed InfoGAN samples by a 20-step moving average before
+    precision/recall (``gan_smooth = 'res_gan20'``, docs/infogan_diagnosis.md); here the
+    smoothing is part of the model a user loads, so the trajectories evaluated, searched by EM
+    and executed are the same ones.  Study v2: 21 (the nearest centred window)."""
     q_optimizer: str = 'discriminator'
     """InfoGAN: which optimiser trains the Q head.  'discriminator' (study v1): the D step
     minimises m_loss + i_loss over the whole DiscriminatorQ, so the information term also
@@ -194,9 +201,13 @@ class TrainConfig:
         if self.q_optimizer not in Q_OPTIMIZERS:
             raise ValueError(f'q_optimizer must be one of {Q_OPTIMIZERS}, got '
                              f'{self.q_optimizer!r}')
-        v = self.generator_smoothing
-        if int(v) != v or v < 0 or (v > 1 and v % 2 == 0):
-            raise ValueError(f'generator_smoothing must be 0, 1 or odd, got {v!r}')
+        for name in ('generator_smoothing', 'sample_smoothing'):
+            v = getattr(self, name)
+            if int(v) != v or v < 0 or (v > 1 and v % 2 == 0):
+                raise ValueError(f'{name} must be 0, 1 or odd, got {v!r}')
+        if self.generator_smoothing > 1 and self.sample_smoothing > 1:
+            raise ValueError('generator_smoothing and sample_smoothing exclude each other (the '
+                             'first smooths in training too)')
         if self.data_scaling not in ('element', 'global'):
             raise ValueError("data_scaling must be 'element' or 'global', got "
                              f'{self.data_scaling!r}')
@@ -245,6 +256,15 @@ PROFILES: dict[str, dict[str, TrainConfig]] = {
         FAMILY_VAE: TrainConfig(epochs=140, lr=1e-3, beta_growth=1.1, checkpoint_every=10),
         FAMILY_INFOGAN: TrainConfig(epochs=150, lr=5e-4, adam_betas=(0.5, 0.999),
                                     checkpoint_every=10),
+    },
+    # Study v2 (issue 23): the study's training, and InfoGAN samples smoothed by a centred
+    # 21-step moving average after generation, as the authors' evaluation smoothed theirs
+    # (docs/infogan_diagnosis.md: on the human-planner data the study's GAN5 has precision 0
+    # raw, 0.144 smoothed by 20 steps at epoch 20).  Training is the same as 'study'.
+    'study_v2': {
+        FAMILY_VAE: TrainConfig(epochs=140, lr=1e-3, beta_growth=1.1, checkpoint_every=10),
+        FAMILY_INFOGAN: TrainConfig(epochs=150, lr=5e-4, adam_betas=(0.5, 0.999),
+                                    checkpoint_every=10, sample_smoothing=21),
     },
     # Quick InfoGANs: 200 epochs of 8 batches on 2000 demonstrations; with lr 2e-4 (the
     # paper's) GAN5's precision and recall stay 0, with 5e-4 0 / 0.008, with 1e-3 0.02 / 0.05.

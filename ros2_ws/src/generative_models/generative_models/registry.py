@@ -250,9 +250,12 @@ def load_model(path_or_id: str | os.PathLike, models_dir: str | os.PathLike | No
     state = load_weights(model_dir / spec.get('weights_file', WEIGHTS_FILE),
                          spec['weights_sha256'], dev)
     module = build_module(spec['family'], int(spec['latent_dim']))
-    smoothing = (spec.get('train_config') or {}).get('generator_smoothing', 0)
+    train_config = spec.get('train_config') or {}
+    smoothing = (train_config.get('generator_smoothing', 0)
+                 or train_config.get('sample_smoothing', 0))
     if smoothing and spec['family'] == FAMILY_INFOGAN and isinstance(spec.get('scaler'), dict):
-        # part of the InfoGAN generator (TrainConfig.generator_smoothing), on raw trajectories
+        # part of the InfoGAN generator (TrainConfig.generator_smoothing: also in training;
+        # TrainConfig.sample_smoothing: after training only), on raw trajectories
         module.generator.set_smoothing(
             int(smoothing), MinMaxScaler.from_dict(spec['scaler']).torch_params('cpu'))
     try:

@@ -61,6 +61,7 @@ _RESUMABLE_CHANGES = ('epochs', 'checkpoint_every')
 # TrainConfig fields added after checkpoints were written: a checkpoint without one was
 # written with this value.
 _ADDED_CONFIG_DEFAULTS = {'generator_dropout': 0.0, 'generator_smoothing': 0,
+                          'sample_smoothing': 0,
                           'q_optimizer': 'discriminator', 'd_loss_sum': False,
                           'grad_clip': 0.0, 'instance_noise': 0.0, 'data_scaling': 'element',
                           'd_steps': 1}

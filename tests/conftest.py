@@ -23,6 +23,13 @@ from lp_testing import NodeProcess, RosClient, built_once, claim_domain_for_test
 # Never let any process of the suite send traffic beyond loopback: SYSTEM_DEFAULT with the
 # project's loopback-only FastDDS profile, LOCALHOST without it (latent_policy_common.dds).
 os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = discovery_range()
+# No test's campaign writes the user's rates file (latent_campaign.progress.rates_file): the
+# suite's tiny campaigns, measured while two workers share the machine, would project the
+# user's next real campaign.  One file per run, shared by the workers; a test that checks the
+# file sets its own.
+if 'LP_RATES_FILE' not in os.environ:
+    os.environ['LP_RATES_FILE'] = str(Path(os.environ.get('TMPDIR', '/tmp')) / (
+        f'lp-test-rates-{os.environ.get("PYTEST_XDIST_TESTRUNUID", os.getpid())}.json'))
 
 # A test that uses one of these fixtures starts node processes or an rclpy client: marked
 # `graph`, so `pytest -m "not graph"` is the ROS-free part of the suite.  Tests that need ROS

@@ -124,6 +124,7 @@ class Campaign:
         self._domains: list[dict] = []  # the jobs' domain ids (logs/domains.jsonl)
         self.board = Board()
         self.rates = Rates(device_kind(device))
+        self.rates.dataset_size = profile.dataset.size
         self.resume_command = (  # main() sets the command as it was given
             f'campaign --profile {profile.name} --output {folder}'
             if profile == PROFILES.get(profile.name) else

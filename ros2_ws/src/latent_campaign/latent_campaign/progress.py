@@ -28,6 +28,16 @@ from typing import Any, Sequence
 from latent_policy_common.files import read_json, write_json
 
 REFERENCE_FILE = 'config/reference_rates.json'
+# A rate measured while the machine ran more than this many runnable tasks per core (the
+# 1-minute load average, sampled as the campaign measures) says more about the other work than
+# about this machine: it is saved with its load and not used to project (the reference is).
+# A campaign alone on its machine, one worker per core, runs at ~1-1.5.
+MAX_LOAD_PER_CORE = 2.0
+# Epoch rates are seconds per epoch per 1000 demonstrations; on a smaller data set the
+# per-epoch overheads dominate (the tiny profile's 400: 3-4x the 15750-demonstration rate), so
+# they are not saved from one.
+MIN_EPOCH_RATE_DEMOS = 1000
+EPOCH_RATES = ('vae_epoch', 'gan_epoch')
 
 
 def reference() -> dict:
@@ -74,6 +84,21 @@ def rates_file() -> Path:
         return Path(env)
     cache = os.environ.get('XDG_CACHE_HOME') or os.path.join(Path.home(), '.cache')
     return Path(cache) / 'latent_campaign' / 'rates.json'
+
+
+def load_per_core() -> float | None:
+    """The 1-minute load average per core (None where the system has none)."""
+    try:
+        return os.getloadavg()[0] / (os.cpu_count() or 1)
+    except (OSError, AttributeError):
+        return None
+
+
+def usable(entry: dict) -> bool:
+    """Whether a rates-file entry may project: measured at a known load of at most
+    MAX_LOAD_PER_CORE (entries written before loads were recorded are not used)."""
+    load = entry.get('load_per_core')
+    return load is not None and float(load) <= MAX_LOAD_PER_CORE
 
 
 def device_kind(device: str) -> str:
@@ -144,6 +169,8 @@ class Rates:
         except (FileNotFoundError, ValueError):
             self.machine = {}
         self.sums: dict[str, list[float]] = {}  # key -> [seconds, units] measured here
+        self._loads: list[float] = []  # load average per core, sampled at each measurement
+        self.dataset_size: int | None = None  # the campaign's demonstrations (epoch rates)
         self._lock = threading.Lock()  # measured from the jobs' threads
         ref = reference()
         self.reference = {k: float(v) for k, v in ref.get('rates', {}).items()}
@@ -153,10 +180,13 @@ class Rates:
 
     def measure(self, key: str, seconds: float, units: float) -> None:
         if seconds > 0 and units > 0:
+            load = load_per_core()
             with self._lock:
                 s = self.sums.setdefault(key, [0.0, 0.0])
                 s[0] += seconds
                 s[1] += units
+                if load is not None:
+                    self._loads.append(load)
 
     def set(self, key: str, seconds: float, units: float) -> None:
         """This campaign's measurement of ``key``, replacing what was measured before (the
@@ -164,6 +194,11 @@ class Rates:
         if seconds > 0 and units > 0:
             with self._lock:
                 self.sums[key] = [seconds, units]
+
+    def load(self) -> float | None:
+        """The mean load average per core while this campaign measured (None: not sampled)."""
+        with self._lock:
+            return sum(self._loads) / len(self._loads) if self._loads else None
 
     def value(self, device_kind: str | None = None):
         """``get`` without the source: key -> seconds per unit or None (for the schedule)."""
@@ -176,7 +211,7 @@ class Rates:
         if kind == self.device_kind and mine is not None:
             return mine[0] / mine[1], 'measured by this campaign'
         entry = self.machine.get(kind, {}).get(key)
-        if entry:
+        if entry and usable(entry):
             return float(entry['value']), f'this machine, {entry["measured"]}'
         if kind == 'cpu' and key in self.reference:
             return self.reference[key], self.reference_source
@@ -192,10 +227,16 @@ class Rates:
         except (FileNotFoundError, ValueError):
             data = {}
         entries = data.setdefault(self.device_kind, {})
+        load = self.load()
         with self._lock:
             sums = dict(self.sums)
         for key, (sec, units) in sums.items():
-            entries[key] = {'value': sec / units, 'measured': now}
+            if key in EPOCH_RATES and (self.dataset_size or 0) < MIN_EPOCH_RATE_DEMOS:
+                continue
+            new = {'value': sec / units, 'measured': now,
+                   'load_per_core': None if load is None else round(load, 2)}
+            if usable(new) or not usable(entries.get(key) or {}):
+                entries[key] = new  # a rate measured under load never replaces a usable one
         try:
             self.path.parent.mkdir(parents=True, exist_ok=True)
             write_json(self.path, data)
@@ -249,6 +290,11 @@ def projection_lines(profile, rates: Rates, jobs: int) -> list[str]:
         sources = sorted({rates.get(k, kind)[1] for k in (
             'vae_epoch', 'graph_up/policy', f'latent_episode/b{profile.em.batch_size}')})
         lines.append('[campaign]   rates from ' + '; '.join(sources))
+        skipped = sorted(k for k, e in rates.machine.get(kind, {}).items() if not usable(e))
+        if skipped:
+            lines.append(f'[campaign]   not used: {len(skipped)} rates in {rates.path} measured '
+                         f'under load (above {MAX_LOAD_PER_CORE:g} per core) or with no load '
+                         'recorded')
         if kind == 'cpu' and rates.reference_source in sources:
             here = describe_machine(this_machine())
             if here != describe_machine(rates.reference_machine):

@@ -13,6 +13,20 @@ import json
 import logging
 import sys
 
+import torch
+
+from em_trainer.em import (
+    EM_CONFIG_DEFAULT,
+    METHOD_TRAJECTORY_SPACE,
+    METHODS,
+    EMConfig,
+    em_config_overrides,
+    trajectory_init_std,
+)
+from em_trainer.local_env import LocalEnvironment
+from em_trainer.runs import run_training
+from generative_models.registry import load_model
+
 
 def make_config(method: str, seed: int, iterations: int, batch_size: int, reward_target: float,
                 latent_dim: int = 3, prior: str = 'normal', overrides: dict | None = None,
@@ -20,13 +34,6 @@ def make_config(method: str, seed: int, iterations: int, batch_size: int, reward
     """The EMConfig of one run, shared by this CLI and the em_trainer node; ``em_config``
     names a configuration of em.em_config_overrides ('' for em.EM_CONFIG_DEFAULT; 'paper', the
     faithful one-change configurations, or a baseline kind 'rbf<K>' for 'trajectory_space')."""
-    from em_trainer.em import (
-        METHOD_TRAJECTORY_SPACE,
-        METHODS,
-        EMConfig,
-        em_config_overrides,
-        trajectory_init_std,
-    )
     if method not in METHODS:
         raise ValueError(f'unknown method {method!r}')
     named = em_config_overrides(em_config, batch_size)
@@ -44,7 +51,6 @@ def build_config(args, latent_dim: int, prior: str):
 
 
 def main(argv=None) -> int:
-    from em_trainer.em import EM_CONFIG_DEFAULT
     ap = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
     ap.add_argument('--method', choices=('latent', 'trajectory_space'), default='latent')
     ap.add_argument('--models-dir', help='registry folder (models/<id>/)')
@@ -66,10 +72,9 @@ def main(argv=None) -> int:
     ap.add_argument('--output', required=True, help='run folder (resumed when it exists)')
     args = ap.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format='%(message)s')
-    import torch
-
-    from em_trainer.local_env import LocalEnvironment
-    from em_trainer.runs import run_training
+    # deferred: the em_trainer node imports make_config from this module and never simulates
+    # in-process; the simulator (pybullet) would add ~0.4 s to its start-up (python -c after
+    # importing em_trainer.trainer_node and em_trainer.em, median of 5 runs under load)
     from yumi_sim_bridge.simulator import YumiSim
     torch.set_num_threads(args.threads)
     model = None
@@ -77,7 +82,6 @@ def main(argv=None) -> int:
         if args.method == 'latent':
             if not args.model:
                 ap.error('--model is required for the latent EM')
-            from generative_models.registry import load_model
             model = load_model(args.model, args.models_dir)
             cfg = build_config(args, model.latent_dim, model.prior)
         else:

@@ -26,6 +26,12 @@ import warnings
 
 import numpy as np
 
+# scipy.stats and sklearn are imported by the functions that use them (each such import says
+# 'deferred: node start-up'): the evaluator node imports this module through evaluator.metrics
+# and never calls them; at its top they would add ~1.4 s (scipy.stats) and ~0.6 s (sklearn) to
+# the node's start-up (python -c after importing evaluator.evaluator_node, median of 5 runs on
+# the project's 2-core machine under load).
+
 Values = Sequence[float] | np.ndarray
 ALPHA = 0.05
 """Two-sided significance level of every test here (the paper's)."""
@@ -40,7 +46,7 @@ the log scale for."""
 
 def pearson(values: Values, label: Values) -> tuple[float, float]:
     """(R, two-sided p-value); (nan, nan) when either input is constant or n < 3."""
-    from scipy import stats
+    from scipy import stats  # deferred: node start-up (see the top of this module)
 
     x = np.asarray(values, dtype=np.float64)
     y = np.asarray(label, dtype=np.float64)
@@ -69,7 +75,7 @@ def fisher_z_power(r: float, n: int, alpha: float = ALPHA, same_sign: bool = Fal
     0.04 low against the exact power; with it, within 0.02 for |r| 0.1-0.97 at n 9-20: tests/
     evaluator/test_correlation.py).  ``same_sign``: only the rejections with R_hat of r's sign
     (what 'agrees' needs).  NaN for n <= 3 or a non-finite r."""
-    from scipy import stats
+    from scipy import stats  # deferred: node start-up (see the top of this module)
     shift = fisher_z_shift(r, n)
     if not math.isfinite(shift):
         return math.nan
@@ -80,7 +86,7 @@ def fisher_z_power(r: float, n: int, alpha: float = ALPHA, same_sign: bool = Fal
 
 def spearman(values: Values, label: Values) -> tuple[float, float]:
     """(rho, two-sided p) of scipy.stats.spearmanr; (nan, nan) for n < 3 or a constant input."""
-    from scipy import stats
+    from scipy import stats  # deferred: node start-up (see the top of this module)
     x, y = np.asarray(values, np.float64), np.asarray(label, np.float64)
     if x.size < 3 or np.ptp(x) == 0 or np.ptp(y) == 0:
         return math.nan, math.nan
@@ -118,7 +124,7 @@ def partial_pearson(values: Values, label: Values, covariate: Values) -> tuple[f
     the residuals of both after a least-squares line on the covariate, with its two-sided
     p-value from t = R sqrt((n - 3) / (1 - R^2)) on n - 3 degrees of freedom (one fewer than
     Pearson's for the covariate).  (nan, nan) when a residual is constant or n < 4."""
-    from scipy import stats
+    from scipy import stats  # deferred: node start-up (see the top of this module)
     x, y, z = (np.asarray(v, np.float64) for v in (values, label, covariate))
     if not (x.shape == y.shape == z.shape and x.ndim == 1):
         raise ValueError('values, label and covariate must be equal-length 1-D')
@@ -156,7 +162,7 @@ def near_zero_spread(features: np.ndarray) -> np.ndarray:
 
 def robust_scale(features: np.ndarray) -> np.ndarray:
     """Median-centred, IQR(25-75)-scaled columns (a zero IQR scales by 1, as sklearn does)."""
-    from sklearn.preprocessing import RobustScaler
+    from sklearn.preprocessing import RobustScaler  # deferred: node start-up (module top)
 
     x = np.asarray(features, dtype=np.float64)
     if x.ndim != 2:
@@ -168,7 +174,7 @@ def ard_relevance(features: np.ndarray, target: Sequence[float]) -> np.ndarray:
     """lambda_ of sklearn ARDRegression() (defaults) on robust-scaled features; lower = more
     relevant.  features: (n_models, n_features); target: (n_models,).  Columns of
     (near-)zero spread (:func:`near_zero_spread`) are left out of the fit: NaN."""
-    from sklearn.linear_model import ARDRegression
+    from sklearn.linear_model import ARDRegression  # deferred: node start-up (module top)
 
     raw = np.asarray(features, dtype=np.float64)
     if raw.ndim != 2:

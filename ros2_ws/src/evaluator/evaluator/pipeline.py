@@ -43,6 +43,7 @@ from evaluator.settings import (
     intervention_values,
 )
 from latent_policy_common import contracts
+from latent_policy_common.files import package_versions
 from latent_policy_common.seeding import rng_for
 
 logger = logging.getLogger(__name__)
@@ -325,8 +326,6 @@ def recompute_from_samples(records: Iterable[SampleRecord | Mapping[str, Any]],
     Raises ValueError when the records do not match the settings (missing or duplicated batches,
     wrong sizes).
     """
-    from latent_policy_common.files import package_versions
-
     t0 = time.monotonic()
     by_kind: _ByKind = defaultdict(dict)
     for raw in records:

@@ -26,7 +26,9 @@ each serves both rows.  Memory is O(N d) float32 copies plus one row_batch x col
 block and the candidate lists, never the N x N matrix.
 
 On a GPU (``precision_recall_device``, torch) the blocks run there with the same bound and the
-re-checks stay float64 on the CPU: results are identical to the CPU path.
+re-checks stay float64 on the CPU: results are identical to the CPU path.  torch is imported
+there only: the evaluator package does not depend on it (package.xml) and its node never loads
+it (~3.3 s of import after evaluator.evaluator_node, python -c, median of 5 runs under load).
 """
 from __future__ import annotations
 
@@ -163,7 +165,7 @@ class _TorchBlocks(_NumpyBlocks):
     """The same operations with torch on a device (float32 GEMM, no TF32)."""
 
     def __init__(self, device: str, *sets: _Prepared) -> None:
-        import torch
+        import torch  # deferred: torch is optional for the evaluator (see the module top)
         self.torch = torch
         self.device = torch.device(device)
         self.left = [torch.from_numpy(s.left).to(self.device) for s in sets]
@@ -443,7 +445,7 @@ def precision_recall_device(real: np.ndarray, generated: np.ndarray, k: int = 3,
     Same decisions as the CPU path: the GEMM runs at full float32 precision (TF32 and reduced
     precision reductions off for the call) and the bound covers any accumulation order.
     """
-    import torch
+    import torch  # deferred: torch is optional for the evaluator (see the module top)
     matmul = torch.backends.cuda.matmul
     saved = (torch.get_float32_matmul_precision(), matmul.allow_tf32,
              torch.backends.cudnn.allow_tf32)

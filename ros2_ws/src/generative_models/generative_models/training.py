@@ -29,6 +29,7 @@ from typing import Any, Callable
 
 import numpy as np
 import torch
+from tqdm import tqdm
 
 from generative_models import grid as grid_mod
 from generative_models.grid import FAMILY_INFOGAN, FAMILY_VAE, ModelSpec, TrainConfig
@@ -412,7 +413,6 @@ def _train_epochs(run: _Run, progress: bool,
     config, columns = run.config, run.columns
     bar = None
     if progress:
-        from tqdm import tqdm
         bar = tqdm(total=config.epochs, initial=run.start, desc=run.spec.model_id, unit='epoch',
                    dynamic_ncols=True, file=sys.stderr)
     try:

@@ -15,9 +15,14 @@ retry, resumes from its own checkpoint in the campaign folder.
 """
 from __future__ import annotations
 
+import logging
+from multiprocessing import resource_tracker
 import os
 from pathlib import Path
+import signal
 import time
+
+from latent_campaign.jobs import shared_folder_probe
 
 LOOPBACK = '127.0.0.1'
 
@@ -26,7 +31,6 @@ def _quiet() -> None:
     """Dask's own log lines (worker start/stop, a lost worker) stay out of the campaign's
     output; workers started from here inherit it through the environment."""
     os.environ.setdefault('DASK_LOGGING__DISTRIBUTED', 'error')
-    import logging
     for name in ('distributed', 'tornado', 'asyncio'):
         logging.getLogger(name).setLevel(logging.CRITICAL)
 
@@ -38,6 +42,8 @@ class SharedFolderError(RuntimeError):
 class Executor:
     def __init__(self, scheduler: str | None, jobs: int, gpu: bool = False, retries: int = 2):
         _quiet()
+        # deferred: dask reads DASK_LOGGING__DISTRIBUTED when distributed is first imported,
+        # so _quiet() must run first (and the import costs ~1.2 s, measured under load).
         from distributed import Client, LocalCluster
         self.gpu, self.retries, self.cluster = gpu, retries, None
         if scheduler:
@@ -48,7 +54,6 @@ class Executor:
             # (the stop file, then closing the cluster); their own children get the default
             # back (processes.start_child).  A Ctrl-C within the second the start takes is
             # not seen.
-            import signal
             before = signal.signal(signal.SIGINT, signal.SIG_IGN)
             try:
                 self.cluster = LocalCluster(host=LOOPBACK, n_workers=max(1, jobs),
@@ -76,7 +81,6 @@ class Executor:
     def check_shared_folder(self, folder: Path, token: str) -> None:
         """A token written here must be read back by a job on every worker: the campaign
         folder is the state every job shares."""
-        from latent_campaign.jobs import shared_folder_probe
         probe = folder / f'.shared-{token}'
         probe.write_text(token)
         try:
@@ -97,7 +101,7 @@ class Executor:
 
     def drain(self, futures, timeout: float) -> None:
         """Cancel what has not started; give the running jobs ``timeout`` s to stop."""
-        from distributed import wait
+        from distributed import wait  # deferred: after _quiet(), as in Executor.__init__
         running = self.client.processing()
         keys = {k for ks in running.values() for k in ks}
         idle = [f for f in futures if not f.done() and f.key not in keys]
@@ -123,7 +127,6 @@ def _reap_children(timeout: float) -> None:
     """After the embedded cluster: the multiprocessing resource tracker it started is stopped
     and every child process has exited (a campaign leaves no process behind)."""
     try:
-        from multiprocessing import resource_tracker
         # the stdlib's own clean-up (private, so not in its type stubs)
         resource_tracker._resource_tracker._stop()  # type: ignore[attr-defined]  # noqa: SLF001
     except Exception:  # noqa: BLE001 - not started, or another Python

@@ -38,6 +38,10 @@ from dataclasses import dataclass
 import math
 from typing import Any, Callable, Mapping, Sequence
 
+from scipy import stats
+
+from evaluator.correlation import fisher_z_power, fisher_z_shift
+
 AGREES = 'agrees'
 DISAGREES = 'disagrees'
 NOT_SIGNIFICANT = 'same sign but not significant'
@@ -321,9 +325,6 @@ FINDINGS: tuple[Finding, ...] = (
 
 def _agree_probability(f: Finding, family: str, r: float, n: int) -> float:
     """P(this family's part of ``f`` agrees | the paper's R true), Fisher z."""
-    from scipy import stats
-
-    from evaluator.correlation import fisher_z_power, fisher_z_shift
     if f.kind in ('significant', 'largest R'):
         # same sign and p < 0.05 (for 'largest R' an upper bound: the rank must hold too)
         return fisher_z_power(r, n, ALPHA, same_sign=True)
@@ -344,7 +345,6 @@ def finding_power(f: Finding, analysis: Mapping[str, Any]) -> dict[str, Any]:
     every family, with the stated sign; for a rank finding an upper bound, significance
     only); ``power_text`` for the report, 'underpowered' where a needed rejection has power
     below POWER_WANTED.  Empty for findings without a paper R."""
-    from evaluator.correlation import fisher_z_power
     if not f.paper_r:
         return {}
     per = {}

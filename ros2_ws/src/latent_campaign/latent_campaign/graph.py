@@ -11,6 +11,11 @@ import subprocess
 import threading
 import time
 
+import rclpy
+from rclpy.action import ActionClient
+from rclpy.context import Context
+from rclpy.executors import MultiThreadedExecutor
+
 from latent_campaign.processes import STOP, NodeProcess, share_file
 from latent_policy_bringup.graphs import PACKAGE, GraphSpec, ros_value
 from latent_policy_common.dds import discovery_range
@@ -24,10 +29,6 @@ class Graph:
 
     def __init__(self, namespace: str, domain_id: int, log_dir: Path, stop=STOP,
                  pass_fds: tuple[int, ...] = ()):
-        import rclpy
-        from rclpy.context import Context
-        from rclpy.executors import MultiThreadedExecutor
-
         self.namespace = '/' + namespace.strip('/')
         self.stop_request = stop  # .check() raises Interrupted: ends every wait on the graph
         self.pass_fds = tuple(pass_fds)  # e.g. the domain id's lock (latent_campaign.jobs)
@@ -164,8 +165,6 @@ def _thread_safe_action_client():
     completes (seen under load: a goal accepted, its response lost, the campaign timed out).
     Sending and handling responses hold one lock.
     """
-    from rclpy.action import ActionClient
-
     class ThreadSafeActionClient(ActionClient):
         def __init__(self, node, action_type, action_name: str, **kwargs):
             super().__init__(node, action_type, action_name, **kwargs)

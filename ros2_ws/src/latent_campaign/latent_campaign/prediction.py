@@ -33,11 +33,19 @@ import argparse
 import math
 from pathlib import Path
 import sys
+import tempfile
 from typing import Any, Mapping, Sequence
 
 import numpy as np
+from scipy.stats import rankdata
 
+from evaluator.correlation import log_offset
+from evaluator.correlation import spearman as _spearman
+from evaluator.pipeline import evaluate_model
+from evaluator.settings import EvaluationSettings
 from latent_campaign.profiles import profile_from_manifest
+from latent_policy_common.dataset import load_dataset, save_dataset
+from latent_policy_common.files import read_json, write_json
 
 FEATURES = ('dip', 'dir', 'l3_mse', 'precision', 'recall')
 LOG_FEATURES = ('l3_mse', 'precision', 'recall')  # = evaluator.correlation.LOG_MEASURES
@@ -66,7 +74,6 @@ class Transform:
         self.log = np.asarray([f in LOG_FEATURES for f in self.features])
 
     def fit(self, x: np.ndarray) -> Transform:
-        from evaluator.correlation import log_offset
         self.offset = np.asarray([log_offset(x[:, j]) if self.log[j] else 0.0
                                   for j in range(x.shape[1])])
         # The floor of x + c: half the smallest positive training value (= c where a training
@@ -185,14 +192,12 @@ class RidgePredictor:
 def spearman(a: Sequence[float] | np.ndarray, b: Sequence[float] | np.ndarray
              ) -> tuple[float, float]:
     """(rho, two-sided p) of scipy.stats.spearmanr; (nan, nan) for fewer than 3 or constant."""
-    from evaluator.correlation import spearman as _spearman
     return _spearman(a, b)
 
 
 def _rank_rho(pred: np.ndarray, actual: np.ndarray) -> np.ndarray:
     """Spearman's rho of each row of pred (P, n) with the same row of actual (P, n) (average
     ranks for ties; NaN for a constant row)."""
-    from scipy.stats import rankdata
     rp, ra = rankdata(pred, axis=1), rankdata(actual, axis=1)
     rp -= rp.mean(axis=1, keepdims=True)
     ra -= ra.mean(axis=1, keepdims=True)
@@ -296,10 +301,10 @@ def evaluate_in_process(model_dir: Path, dataset: Path, settings_dict: Mapping[s
                         ) -> dict[str, float]:
     """The model's five measures with the evaluator and simulator cores, with the study's
     evaluation settings (the same numbers the evaluator node would compute)."""
-    from evaluator.pipeline import evaluate_model
-    from evaluator.settings import EvaluationSettings
+    # deferred: torch (the registry) and pybullet (the simulator) are for --model only; the
+    # report imports this module for its predictor (torch ~5.7 s, simulator ~0.8 s, measured
+    # with python -c under a load of ~12 on 2 cores).
     from generative_models.registry import load_model
-    from latent_policy_common.dataset import load_dataset
     from yumi_sim_bridge.simulator import YumiSim
     model = load_model(model_dir)
     ds = load_dataset(dataset)
@@ -325,7 +330,7 @@ def settings_from_profile(config: Mapping[str, Any]) -> dict[str, Any]:
 def regenerate_dataset(config: Mapping[str, Any], dest: Path) -> Path:
     """The study's demonstrations rebuilt from its committed seed, size and planner
     (yumi_sim_bridge.demonstrations.build_dataset; one seed gives one data set)."""
-    from latent_policy_common.dataset import save_dataset
+    # deferred: the planner's numba kernels (~1.0 s of import) are for --model only
     from yumi_sim_bridge.demonstrations import build_dataset
     p = profile_from_manifest(config)
     return save_dataset(dest, build_dataset(size=p.dataset.size, seed=p.seed,
@@ -334,7 +339,6 @@ def regenerate_dataset(config: Mapping[str, Any], dest: Path) -> Path:
 
 def _study_settings(study: Path) -> tuple[dict[str, Any], str]:
     """The study's evaluation settings and where they came from."""
-    from latent_policy_common.files import read_json
     some = next(iter(sorted((study / 'metrics').glob('[!a]*.json'))), None) \
         if (study / 'metrics').is_dir() else None
     if some is not None:
@@ -348,10 +352,7 @@ def _study_settings(study: Path) -> tuple[dict[str, Any], str]:
 
 
 def main(argv=None) -> int:
-    import tempfile
-
-    from latent_campaign.report import study_analysis_path
-    from latent_policy_common.files import read_json, write_json
+    from latent_campaign.report import study_analysis_path  # deferred: circular import
     ap = argparse.ArgumentParser(description='Predict the policy performance (label) of a '
                                              'generative model from its measures, before any '
                                              'policy training, with a finished study.')

@@ -12,6 +12,7 @@ them at once.
 """
 from __future__ import annotations
 
+import ctypes
 import os
 from pathlib import Path
 import signal
@@ -34,7 +35,6 @@ def install_prefix() -> Path:
 
 
 def _load_libc(name: str):
-    import ctypes
     try:
         return getattr(ctypes.CDLL('libc.so.6', use_errno=True), name)
     except OSError:  # pragma: no cover - not Linux

@@ -21,6 +21,7 @@ from typing import Any
 
 import numpy as np
 
+from evaluator.offline import replay_bag
 from latent_policy_common.bags import read_bag
 from latent_policy_common.files import read_json, write_json
 
@@ -36,7 +37,6 @@ def curves_from_bag(path: Path) -> dict[str, dict[int, dict[int, float]]]:
 
 
 def replay_campaign(folder: Path) -> dict:
-    from evaluator.offline import replay_bag
     bags = sorted(p for p in (folder / 'bags').glob('*') if (p / 'metadata.yaml').is_file())
     out: dict[str, list] = {'evaluations': [], 'curves': []}
     curves: dict[str, dict[int, dict[int, float]]] = defaultdict(lambda: defaultdict(dict))

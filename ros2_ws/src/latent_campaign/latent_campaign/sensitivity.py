@@ -24,6 +24,9 @@ from typing import Any, Mapping, Sequence
 
 import numpy as np
 
+from evaluator.correlation import LOG_MEASURES, log_pearson, partial_pearson, pearson, spearman
+from latent_campaign.findings import FAMILY_NAME, FINDINGS
+
 BOOTSTRAP_RESAMPLES = 2000
 BOOTSTRAP_SEED = 0
 FIVE = ('dip', 'dir', 'l3_mse', 'precision', 'recall')
@@ -78,7 +81,6 @@ def cell_sensitivity(rows: Sequence[Mapping[str, Any]], family: str, measure: st
                      resamples: int = BOOTSTRAP_RESAMPLES, seed: int = BOOTSTRAP_SEED
                      ) -> dict[str, Any]:
     """Every sensitivity reading of one Table 3 / 4 cell (family, measure)."""
-    from evaluator.correlation import LOG_MEASURES, log_pearson, partial_pearson, pearson, spearman
     use = _usable(rows, family, measure)
     out: dict[str, Any] = {'family': family, 'measure': measure, 'n': len(use)}
     if len(use) < 3:
@@ -109,7 +111,6 @@ def finding_sensitivity(analysis: Mapping[str, Any], resamples: int = BOOTSTRAP_
                         seed: int = BOOTSTRAP_SEED) -> list[dict[str, Any]]:
     """One row per correlation finding: its cells' readings (``cells``) and text columns for
     the report (Spearman, log-Pearson, partial R controlling N_alpha, bootstrap interval)."""
-    from latent_campaign.findings import FAMILY_NAME, FINDINGS
     rows = analysis.get('models', [])
     out = []
     for f in FINDINGS:

@@ -18,6 +18,12 @@ A bundle folder holds
 :meth:`PolicyBundle.act` is EMTrainer.act for one image: the same area downscale, the same mean
 or Gaussian sample, the same squash.  So in kinematic mode a deployed pick gets the trainer's
 evaluation reward bit for bit (tests/latent_deploy).
+
+torch, em_trainer, generative_models and the simulator are imported by the functions that
+export a bundle or act with it ('deferred: spec readers' at each): the deploy launch file and
+the deploy command import this module to read a bundle's spec, and those imports would add
+~4.4 s to that (torch ~3.5 s, the simulator's pybullet ~0.9 s: python -c after importing this
+module, median of 5 runs on the project's 2-core machine under load).
 """
 from __future__ import annotations
 
@@ -33,6 +39,8 @@ import tempfile
 from typing import Any, Optional
 
 import numpy as np
+
+from latent_policy_common.files import package_versions, write_json
 
 BUNDLE_FORMAT = 'latent_policy_bundle/2'
 SPEC_FILE = 'bundle.json'
@@ -65,7 +73,7 @@ def default_model(run_dir: Path) -> tuple[str, Optional[Path]]:
 
 
 def _checkpoint(run_dir: Path, iteration: Optional[int]) -> tuple[int, Path]:
-    from em_trainer.runs import RunFolder
+    from em_trainer.runs import RunFolder  # deferred: spec readers (module docstring)
     found = RunFolder(run_dir).checkpoints()
     if not found:
         raise BundleError(f'{run_dir} holds no checkpoints (checkpoints/iter_*.pt): not an EM '
@@ -88,13 +96,13 @@ def export_bundle(run_dir: str | os.PathLike, output: str | os.PathLike,
     models/ beside policies/).  ``output`` must not exist (nothing is overwritten); the folder
     appears complete or not at all (written beside it, then renamed).
     """
+    # deferred: spec readers (module docstring)
     import torch
 
     from em_trainer.actions import resolve_squash
     from em_trainer.em import METHOD_LATENT, EMConfig
     from generative_models.registry import SPEC_FILE as MODEL_SPEC
     from generative_models.registry import read_spec, resolve_model_dir
-    from latent_policy_common.files import package_versions, write_json
     from yumi_sim_bridge.simulator import DEFAULT_HEIGHT, DEFAULT_WIDTH
 
     run_dir, output = Path(run_dir), Path(output)
@@ -172,6 +180,7 @@ class PolicyBundle:
     """pi_theta of a bundle, acting on one image at a time (module docstring)."""
 
     def __init__(self, path: str | os.PathLike, device: str = 'cpu'):
+        # deferred: spec readers (module docstring)
         import torch
 
         from em_trainer.em import EMConfig, make_action_space
@@ -211,7 +220,7 @@ class PolicyBundle:
     def generator(self):
         """The bundle's generative model (loaded on first use)."""
         if self._generator is None:
-            from generative_models.registry import load_model
+            from generative_models.registry import load_model  # deferred: spec readers
             self._generator = load_model(self.generator_dir, device=self.device)
         return self._generator
 
@@ -235,6 +244,7 @@ class PolicyBundle:
             rng: Optional[np.random.Generator] = None) -> np.ndarray:
         """alpha (N_alpha,) float32 for one image: pi_theta's mean, or a sample with ``rng``
         (EMTrainer.act, em_trainer/em.py)."""
+        # deferred: spec readers (module docstring)
         import torch
 
         from em_trainer.em import downscale_images
@@ -260,7 +270,7 @@ def main(argv=None) -> int:
     ap.add_argument('--model', help="model id or folder (default: the run folder's parent name)")
     ap.add_argument('--models-dir', help='registry folder (default: models/ of the campaign)')
     args = ap.parse_args(argv)
-    from generative_models.registry import CheckpointError
+    from generative_models.registry import CheckpointError  # deferred: spec readers
     try:
         out = export_bundle(args.policy, args.output, args.models_dir, args.model,
                             args.iteration)

@@ -6,6 +6,11 @@ are used by node modules only, never by cores.
 Batched arrays travel as flat float32[] with their shape (docs/design.md "Graph");
 ``array.array('f', a.tobytes())`` is ~300x faster than assigning a numpy array to a field
 (shared/notes/ros2-from-wheels.md).
+
+The message classes are imported by the builders that make them (each import says 'deferred:
+ROS-free readers'): the offline replay (``evaluator.offline``, via evaluator.ros_conversions)
+uses this module's readers with rclpy and every message package blocked
+(tests/common/test_import_graph.py), so a message import at the top would break it.
 """
 from __future__ import annotations
 
@@ -37,7 +42,7 @@ def from_float_field(field, dtype=np.float32) -> np.ndarray:
 
 def tensor_to_msg(a: np.ndarray, msg=None):
     """numpy array -> latent_policy_msgs/Float32Tensor."""
-    from latent_policy_msgs.msg import Float32Tensor
+    from latent_policy_msgs.msg import Float32Tensor  # deferred: ROS-free readers
     msg = msg if msg is not None else Float32Tensor()
     a = np.asarray(a)
     msg.shape = [int(s) for s in a.shape]
@@ -70,7 +75,7 @@ def trajectories_from_flat(data, n: int, num_joints: int, num_steps: int) -> np.
 
 def image_to_msg(img: np.ndarray, stamp=None, frame_id: str = 'camera', msg=None):
     """(H, W, 3) uint8 RGB -> sensor_msgs/Image (rgb8)."""
-    from sensor_msgs.msg import Image
+    from sensor_msgs.msg import Image  # deferred: ROS-free readers
     msg = msg if msg is not None else Image()
     img = np.ascontiguousarray(img, dtype=np.uint8)
     if img.ndim != 3 or img.shape[2] != 3:
@@ -89,7 +94,7 @@ def image_to_msg(img: np.ndarray, stamp=None, frame_id: str = 'camera', msg=None
 def camera_info_msg(info: dict, stamp=None):
     """The simulator's camera model (``YumiSim.camera_info``: width, height, frame_id,
     distortion_model, d, k, r, p) -> sensor_msgs/CameraInfo."""
-    from sensor_msgs.msg import CameraInfo
+    from sensor_msgs.msg import CameraInfo  # deferred: ROS-free readers
     msg = CameraInfo()
     if stamp is not None:
         msg.header.stamp = stamp
@@ -126,7 +131,7 @@ def pose_msg(position: Sequence[float], quat_xyzw: Sequence[float], msg=None):
     """Position (m) and quaternion (x, y, z, w) -> geometry_msgs/Pose (``msg`` filled in
     place when given, e.g. a response field)."""
     if msg is None:
-        from geometry_msgs.msg import Pose
+        from geometry_msgs.msg import Pose  # deferred: ROS-free readers
         msg = Pose()
     msg.position.x, msg.position.y, msg.position.z = (float(v) for v in position)
     (msg.orientation.x, msg.orientation.y, msg.orientation.z,
@@ -146,7 +151,7 @@ def pose2d_to_array(p) -> np.ndarray:
 
 
 def array_to_pose2d(z: Sequence[float], msg=None):
-    from geometry_msgs.msg import Pose2D
+    from geometry_msgs.msg import Pose2D  # deferred: ROS-free readers
     msg = msg if msg is not None else Pose2D()
     msg.x, msg.y, msg.theta = (float(v) for v in z)
     return msg
@@ -154,7 +159,7 @@ def array_to_pose2d(z: Sequence[float], msg=None):
 
 def joint_state_msg(positions: np.ndarray, velocities: np.ndarray | None = None, stamp=None):
     """Right-arm sensor_msgs/JointState in chain order (contracts.JOINT_NAMES)."""
-    from sensor_msgs.msg import JointState
+    from sensor_msgs.msg import JointState  # deferred: ROS-free readers
     msg = JointState()
     msg.name = list(contracts.JOINT_NAMES)
     msg.position = [float(v) for v in positions]
@@ -167,7 +172,7 @@ def joint_state_msg(positions: np.ndarray, velocities: np.ndarray | None = None,
 
 def trajectory_to_joint_trajectory(traj: np.ndarray, stamp=None):
     """(7, 79) velocities -> trajectory_msgs/JointTrajectory (velocities only, 0.1 s steps)."""
-    from builtin_interfaces.msg import Duration
+    from builtin_interfaces.msg import Duration  # deferred: ROS-free readers
     from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
     traj = np.asarray(traj, dtype=np.float64)
     if traj.shape != contracts.TRAJECTORY_SHAPE:

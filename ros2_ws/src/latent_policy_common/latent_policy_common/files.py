@@ -9,11 +9,14 @@ redirected by the time its result is written (time-of-check to time-of-use).
 from __future__ import annotations
 
 import errno
+from importlib import metadata
 import json
 import os
 from pathlib import Path
 import tempfile
 from typing import Any, Callable
+
+import numpy as np
 
 
 def atomic_write(path: str | os.PathLike, write: Callable[[Any], None], mode: str = 'wb') -> Path:
@@ -152,14 +155,10 @@ def read_json(path: str | os.PathLike) -> Any:
 
 
 def _json_default(o: Any) -> Any:
-    try:
-        import numpy as np
-        if isinstance(o, np.generic):
-            return o.item()
-        if isinstance(o, np.ndarray):
-            return o.tolist()
-    except ImportError:  # pragma: no cover
-        pass
+    if isinstance(o, np.generic):
+        return o.item()
+    if isinstance(o, np.ndarray):
+        return o.tolist()
     if isinstance(o, Path):
         return str(o)
     raise TypeError(f'not JSON serialisable: {type(o).__name__}')
@@ -167,7 +166,6 @@ def _json_default(o: Any) -> Any:
 
 def package_versions(*names: str) -> dict[str, str]:
     """Versions of the named distributions (for specs and manifests)."""
-    from importlib import metadata
     out = {}
     for n in names:
         try:

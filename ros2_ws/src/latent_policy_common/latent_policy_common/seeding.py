@@ -74,6 +74,9 @@ def seed_words(seed: int, stream: str, *key: int, n: int = 1,
 
 def torch_generator(seed: int, stream: str, *key: int, device: str = 'cpu') -> torch.Generator:
     """A torch Generator seeded with the first uint32 word of one stream."""
+    # deferred: torch is not a dependency of latent_policy_common (package.xml); the
+    # simulator and evaluator nodes import this module and never load torch (~3.3 s of
+    # import, python -c after their node modules, median of 5 runs under load)
     import torch
     return torch.Generator(device).manual_seed(int(seed_words(seed, stream, *key)[0]))
 

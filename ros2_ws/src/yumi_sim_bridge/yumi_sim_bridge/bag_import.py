@@ -53,9 +53,12 @@ import sys
 from typing import Any, Iterator
 
 import numpy as np
+from rosbags.rosbag2 import Reader
+from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
 from latent_policy_common import contracts
 from latent_policy_common.dataset import Dataset, save_dataset
+from yumi_sim_bridge import kinematics, urdf_model
 
 LOG = logging.getLogger(__name__)
 JOINT_STATE = 'sensor_msgs/msg/JointState'
@@ -95,7 +98,6 @@ class ImportResult:
 
 # --- reading -----------------------------------------------------------------------------------
 def _typestore_from(defs: dict[str, str]):
-    from rosbags.typesys import Stores, get_types_from_msg, get_typestore
     store = get_typestore(Stores.EMPTY)
     types: dict = {}
     for name, text in defs.items():
@@ -111,7 +113,6 @@ def read_topic(path: str | os.PathLike, topic: str) -> tuple[str, Iterator[tuple
         return _read_mcap_file(path, topic)
     if not (path / 'metadata.yaml').is_file():
         raise BagRefused(f'{path} is neither a rosbag2 folder (no metadata.yaml) nor a .mcap file')
-    from rosbags.rosbag2 import Reader
     reader = Reader(path)
     reader.open()
     conns = [c for c in reader.connections if c.topic == topic]
@@ -132,6 +133,8 @@ def read_topic(path: str | os.PathLike, topic: str) -> tuple[str, Iterator[tuple
 
 
 def _read_mcap_file(path: Path, topic: str) -> tuple[str, Iterator[tuple[int, Any]]]:
+    # deferred: optional dependency (mcap is in requirements.txt's test section; only a bare
+    # .mcap file needs it, rosbag2 folders are read with rosbags)
     from mcap.reader import make_reader
     with open(path, 'rb') as fh:
         summary = make_reader(fh).get_summary()
@@ -321,7 +324,6 @@ def import_bag(path: str | os.PathLike, topic: str, config: ImportConfig | None 
 
 def to_dataset(res: ImportResult, source: dict) -> Dataset:
     """The imported demonstrations as a data set (goals: the executed end states' x, y, yaw)."""
-    from yumi_sim_bridge import kinematics, urdf_model
     kin = kinematics.ArmKinematics(urdf_model.right_arm_chain(urdf_model.generated_urdf()))
     ex = kinematics.execute_kinematic(kin, res.trajectories, check_table=True)
     goals = ex.end_states[:, list(contracts.METRIC_COMPONENT_INDICES)]

@@ -19,7 +19,9 @@ import numpy as np
 
 from latent_policy_common import contracts
 from latent_policy_common.dataset import Dataset
+from yumi_sim_bridge import human_planner as hp
 from yumi_sim_bridge import reward
+from yumi_sim_bridge.demonstrations import make_planner
 
 QUANTILES = (0.05, 0.25, 0.5, 0.75, 0.95)
 
@@ -54,7 +56,6 @@ def principal_components(samples: np.ndarray, fraction: float) -> int:
 
 def first_try_acceptance(goals: np.ndarray, planner: str, seed: int = 0) -> np.ndarray:
     """(N,) bool: the planner accepts each goal's demonstration on its first try."""
-    from yumi_sim_bridge.demonstrations import make_planner
     pl = make_planner(planner)
     goals = reward.check_task_states(goals)
     ok = np.empty(goals.shape[0], dtype=bool)
@@ -63,7 +64,6 @@ def first_try_acceptance(goals: np.ndarray, planner: str, seed: int = 0) -> np.n
         if planner == 'v1':
             ok[sl] = pl.plan_checked(goals[sl])[3]
         else:
-            from yumi_sim_bridge import human_planner as hp
             idx = np.arange(sl.start, sl.stop)
             dr = hp.draw(pl.config, seed, idx, np.zeros(len(idx), np.int64))  # type: ignore
             ok[sl] = pl.plan_draws(goals[sl], dr).ok  # type: ignore[attr-defined]

@@ -30,15 +30,17 @@ from __future__ import annotations
 import argparse
 from dataclasses import asdict, dataclass
 import logging
+from pathlib import Path
 import sys
 import time
 
 import numpy as np
+from tqdm import tqdm
 
 from latent_policy_common import contracts
 from latent_policy_common.dataset import Dataset, save_dataset
 from latent_policy_common.files import package_versions
-from yumi_sim_bridge import kinematics, reward, urdf_model
+from yumi_sim_bridge import bag_import, kinematics, reward, urdf_model
 
 LOG = logging.getLogger(__name__)
 DEFAULT_SIZE = 15750  # the paper's data set size
@@ -212,6 +214,7 @@ def make_planner(name: str = DEFAULT_PLANNER, config: PlannerConfig | None = Non
     if name == 'v1':
         return DemonstrationPlanner(kin=kin, config=config)
     if name == 'human':
+        # deferred: circular import (human_planner subclasses this module's planner)
         from yumi_sim_bridge.human_planner import HumanDemonstrationPlanner, HumanPlannerConfig
         if config is not None and not isinstance(config, HumanPlannerConfig):
             raise TypeError("planner 'human' takes a HumanPlannerConfig")
@@ -235,7 +238,6 @@ def build_dataset(size: int = DEFAULT_SIZE, seed: int = 0, config: PlannerConfig
     attempts = np.zeros(size, dtype=np.int64)
     bar = None
     if progress:
-        from tqdm import tqdm
         bar = tqdm(total=size, unit='demo', desc='demonstrations')
     start = time.perf_counter()
     for lo in range(0, size, cfg.chunk):
@@ -305,13 +307,11 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument('--no-progress', action='store_true', help='no progress bar')
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format='%(levelname)s %(name)s: %(message)s')
-    from pathlib import Path
     if args.output and Path(args.output).exists() and not args.overwrite:
         parser.error(f'{args.output} already exists; pass --overwrite to replace it')
     if args.from_bag:
         if not args.topic or not args.output:
             parser.error('--from-bag needs --topic and --output')
-        from yumi_sim_bridge import bag_import
         return bag_import.run_import(args.from_bag, args.topic, args.output, args.overwrite)
     if args.size < 1:
         parser.error('--size must be positive')
@@ -328,6 +328,7 @@ def main(argv: list[str] | None = None) -> int:
               f'{ds.metadata["max_position_error_m"]:.2g} m / '
               f'{ds.metadata["max_yaw_error_rad"]:.2g} rad)')
     if args.structure:
+        # deferred: circular import (dataset_structure uses this module's make_planner)
         from yumi_sim_bridge import dataset_structure
         report = dataset_structure.structure(ds, planner=args.planner)
         print(dataset_structure.format_structure(report))

@@ -31,6 +31,10 @@ import xml.etree.ElementTree as ET
 
 import numpy as np
 
+try:  # rtb-data==1.1.0 ships the YuMi description; its absence is reported where it is needed
+    import rtbdata
+except ImportError:  # pragma: no cover - environment problem
+    rtbdata = None
 from latent_policy_common import contracts
 
 # ABB servo-gripper tool data: the TCP lies 0.1142 m along link_7's z axis (shared/notes/yumi.md).
@@ -52,11 +56,9 @@ _TINY_INERTIA = 1e-6
 
 def rtbdata_yumi_dir() -> Path:
     """The ``yumi_description`` folder inside the installed rtb-data (1.1.0 ships YuMi)."""
-    try:
-        import rtbdata
-    except ImportError as exc:  # pragma: no cover - environment problem
+    if rtbdata is None:  # pragma: no cover - environment problem
         raise RuntimeError('rtb-data==1.1.0 is required for the YuMi model '
-                           '(pip install rtb-data==1.1.0)') from exc
+                           '(pip install rtb-data==1.1.0)')
     root = Path(rtbdata.__file__).resolve().parent / 'xacro' / 'yumi_description'
     if not (root / 'urdf' / 'yumi.urdf').is_file():
         raise RuntimeError(f'{root}/urdf/yumi.urdf not found; YuMi ships only with '

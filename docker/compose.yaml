@@ -48,10 +48,10 @@ services:
               "/opt/latent_policy/ros2_ws/install/latent_policy_bringup/share/latent_policy_bringup/config/visuomotor_policy.yaml",
               "-p", "bundle:=/opt/latent_policy/runs/deploy/bundle", "-p", "generator:=bundle"]
     profiles: ["deploy"]
-  bag_recorder:  # latent_campaign/bag_recorder, config/bag_recorder.yaml
+  bag_recorder:  # latent_policy_commander/bag_recorder, config/bag_recorder.yaml
     <<: *node
-    command: ["ros2", "run", "latent_campaign", "bag_recorder", "--ros-args", "-r", "__ns:=/lp",
-              "--params-file",
+    command: ["ros2", "run", "latent_policy_commander", "bag_recorder", "--ros-args", "-r",
+              "__ns:=/lp", "--params-file",
               "/opt/latent_policy/ros2_ws/install/latent_policy_bringup/share/latent_policy_bringup/config/bag_recorder.yaml",
               "-p", "bag_path:=/opt/latent_policy/runs/docker/bags/graph"]
   # --- END node services ---

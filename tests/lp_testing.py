@@ -6,7 +6,7 @@ import os
 from pathlib import Path
 import time
 
-from latent_campaign import processes
+from latent_policy_commander import processes
 
 # Re-exported for the tests and bench scripts.
 NodeProcess = processes.NodeProcess

@@ -59,8 +59,8 @@ def test_dockerfile_builds_the_workspace_on_ros_jazzy():
     entry = (ROOT / 'docker' / 'entrypoint.sh').read_text()
     assert 'python3 -m latent_policy_common.dds' in entry
     for pkg in ('latent_policy_msgs', 'latent_policy_common', 'yumi_sim_bridge',
-                'generative_models', 'em_trainer', 'evaluator', 'latent_campaign',
-                'latent_deploy', 'latent_policy_bringup'):
+                'generative_models', 'em_trainer', 'evaluator', 'latent_policy_commander',
+                'latent_campaign', 'latent_deploy', 'latent_policy_bringup'):
         assert (SRC / pkg / 'package.xml').is_file(), pkg
 
 

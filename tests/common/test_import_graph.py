@@ -1,9 +1,12 @@
-"""The import graph: the ROS-free cores never import rclpy or a node module, and the offline
-replay (evaluator/offline.py) imports and runs with rclpy and every message package blocked."""
+"""The import graph: packages import only packages on a lower floor (docs/design.md
+"Packages"; deploy never imports the campaign), the ROS-free cores never import rclpy or a node
+module, and the offline replay (evaluator/offline.py) imports and runs with rclpy and every
+message package blocked."""
 from __future__ import annotations
 
 import ast
 from pathlib import Path
+import re
 import subprocess
 import sys
 import textwrap
@@ -13,13 +16,23 @@ import pytest
 ROOT = Path(__file__).resolve().parents[2]
 SRC = ROOT / 'ros2_ws' / 'src'
 # Modules allowed to import rclpy: the nodes, their rclpy plumbing, the console entry point
-# that brings a graph up (deploy), and the campaign's graph client (its node graph and the
-# tasks over it; package/module, as the names are common ones).
+# that brings a graph up (deploy), and the commander (the node graph and the tasks over it;
+# package/module, as the names are common ones).
 ROS_MODULES = {'node_runtime.py', 'managed.py', 'peers.py', 'deploy.py'}
-ROS_PACKAGE_MODULES = {'latent_campaign/graph.py', 'latent_campaign/tasks.py'}
+ROS_PACKAGE_MODULES = {'latent_policy_commander/graph.py', 'latent_policy_commander/commander.py'}
 NODE_PLUMBING = ('node_runtime', 'managed', 'peers')
 SKIP_PACKAGES = {'latent_policy_msgs'}
-# The campaign's orchestration: it runs graphs only through latent_campaign.tasks, so it never
+# The package floors (docs/design.md "Packages"): a package imports only packages on a lower
+# floor, so nothing runs back up and the two orchestrators (campaign, deploy) share the
+# commander without depending on each other.
+FLOORS = {
+    'latent_policy_msgs': 0,
+    'latent_policy_common': 1,
+    'yumi_sim_bridge': 2, 'generative_models': 2, 'evaluator': 2, 'latent_policy_bringup': 2,
+    'em_trainer': 3, 'latent_policy_commander': 3,
+    'latent_campaign': 4, 'latent_deploy': 4,
+}
+# The campaign's orchestration: it runs graphs only through the commander, so it never
 # imports rclpy or a message or service package itself (not even inside a function).
 CAMPAIGN_CORE = ('jobs.py', 'campaign.py', 'executor.py', 'report.py', 'findings.py',
                  'progress.py', 'manifest.py', 'stages.py', 'profiles.py', 'prediction.py',
@@ -45,6 +58,35 @@ def _imports(path: Path) -> set[str]:
 def _core_modules() -> list[Path]:
     return [p for p in sorted(SRC.glob('*/*/*.py'))
             if p.parts[-3] not in SKIP_PACKAGES and not _is_ros_module(p)]
+
+
+def test_every_package_has_a_floor():
+    packages = {p.parent.name for p in SRC.glob('*/package.xml')}
+    assert packages == set(FLOORS), (
+        f'packages without a floor: {sorted(packages - set(FLOORS))}; floors of no package: '
+        f'{sorted(set(FLOORS) - packages)} (tests/common/test_import_graph.py FLOORS)')
+
+
+@pytest.mark.parametrize('package', sorted(set(FLOORS) - SKIP_PACKAGES))
+def test_packages_import_only_lower_floors(package):
+    bad = sorted({f'{p.relative_to(SRC)} imports {m}'
+                  for p in sorted((SRC / package / package).glob('*.py'))
+                  for m in _imports(p)
+                  if m.split('.')[0] in FLOORS and m.split('.')[0] != package
+                  and FLOORS[m.split('.')[0]] >= FLOORS[package]})
+    assert not bad, bad
+
+
+def test_deploy_never_depends_on_the_campaign():
+    """deploy and the campaign share the commander; deploy imports no campaign module (not
+    even inside a function) and does not depend on the package."""
+    imports = {m for p in (SRC / 'latent_deploy' / 'latent_deploy').glob('*.py')
+               for m in _imports(p)}
+    assert 'latent_policy_commander.commander' in imports
+    assert not sorted(m for m in imports if m.split('.')[0] == 'latent_campaign')
+    depends = re.findall(r'<(?:\w+_)?depend>([^<]+)</', (SRC / 'latent_deploy' /
+                                                         'package.xml').read_text())
+    assert 'latent_policy_commander' in depends and 'latent_campaign' not in depends
 
 
 def test_there_are_cores_to_check():

@@ -19,7 +19,7 @@ ORPHAN_GRACE_S = pytest.importorskip('latent_policy_common.node_runtime',
 
 PARENT = textwrap.dedent("""
     import sys, time
-    from latent_campaign.processes import NodeProcess
+    from latent_policy_commander.processes import NodeProcess
     p = NodeProcess('yumi_sim_bridge', 'yumi_sim', log_path=sys.argv[1]).start()
     print(p.pid, flush=True)
     time.sleep(600)

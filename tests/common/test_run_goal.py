@@ -53,7 +53,7 @@ def graph(ros_domain_id):
     from rclpy.context import Context
     from rclpy.executors import MultiThreadedExecutor
 
-    from latent_campaign.graph import _thread_safe_action_client
+    from latent_policy_commander.graph import _thread_safe_action_client
     from latent_policy_msgs.action import PickObject
 
     ctx = Context()

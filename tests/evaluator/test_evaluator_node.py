@@ -9,7 +9,13 @@ import numpy as np
 import pytest
 
 from evaluator import metrics as M
-from evaluator.ros_conversions import msg_to_record
+from evaluator.ros_conversions import (
+    GOAL_SETTINGS,
+    msg_to_record,
+    settings_from_goal,
+    settings_to_goal,
+)
+from evaluator.settings import EvaluationSettings
 
 SMALL = dict(seed=3, samples_per_intervention=30, resamples=1, permutations=50,
              l3_anchors=3, l3_points=40, l3_train=28, pr_samples=100)
@@ -108,6 +114,26 @@ def test_scores_equal_core_and_replay(graph, ros_client, tiny_models, demo_datas
         (row,) = replay_bag(tmp_path / name)
         assert row['status'] == ('ok' if name == 'full' else 'incomplete'), row
     assert 'pr_generated' in row['reason']
+
+
+@pytest.mark.graph
+def test_goal_fields_are_the_settings_fields_with_one_round_trip():
+    """The EvaluateModel goal spells every setting it carries as EvaluationSettings does, and
+    settings_to_goal / settings_from_goal are inverse (None range <-> 0 <-> by prior)."""
+    from latent_policy_msgs.action import EvaluateModel
+    goal_fields = set(EvaluateModel.Goal.get_fields_and_field_types())
+    assert goal_fields == {'model_id', 'dataset_path', 'output_dir', 'seed', 'measures',
+                           *GOAL_SETTINGS}
+    assert set(GOAL_SETTINGS) <= {f for f in EvaluationSettings().to_dict()}
+    for s in (EvaluationSettings(), EvaluationSettings(**SMALL),
+              EvaluationSettings(seed=7, measures=('l3',), mmd_gamma=3.5, interventions=4,
+                                 significance=0.01, intervention_range=0.8, l3_epsilon=0.1,
+                                 pr_k=5)):
+        goal = settings_to_goal(s, model_id='VAE1', dataset_path='/d', output_dir='/o')
+        assert (goal.model_id, goal.dataset_path, goal.output_dir) == ('VAE1', '/d', '/o')
+        assert settings_from_goal(goal) == s
+    with pytest.raises(ValueError, match='dip_score'):
+        settings_to_goal(EvaluationSettings(dip_score='mean_excess'), 'VAE1', '/d', '/o')
 
 
 @pytest.mark.parametrize('case', ['unknown_model', 'n_too_small', 'no_dataset', 'eps'])

@@ -61,6 +61,19 @@ def test_required_fields_present():
             assert not missing, f'{kind}/{name} {part}: missing fields {missing}'
 
 
+def test_item_status_bits_have_one_home():
+    """ItemStatus holds the item status bits (no other interface defines ITEM_* constants) and
+    they are the simulator core's."""
+    from latent_policy_msgs.msg import ItemStatus
+    from yumi_sim_bridge import kinematics
+    assert (ItemStatus.OK, ItemStatus.CLIPPED, ItemStatus.BELOW_TABLE) == (
+        0, kinematics.STATUS_JOINT_LIMIT, kinematics.STATUS_BELOW_TABLE)
+    defs = Path(__file__).resolve().parents[2] / 'ros2_ws' / 'src' / 'latent_policy_msgs'
+    for f in defs.glob('*/*.*'):
+        if f.suffix in ('.msg', '.srv', '.action'):
+            assert 'ITEM_' not in f.read_text(), f
+
+
 def test_every_interface_is_tested():
     names = {(k, n) for k in ('msg', 'srv', 'action') for n in interface_names(k)}
     assert {'Float32Tensor', 'Episode'} <= {n for k, n in names if k == 'msg'}

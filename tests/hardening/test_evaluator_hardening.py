@@ -42,10 +42,11 @@ def goal(dataset, model_id='VAE1', **kw):
 
 BIG = 4294967295
 BAD_SETTINGS = [
-    {'gamma': float('inf')}, {'gamma': 1e308}, {'gamma': float('nan')}, {'gamma': -1.0},
+    {'mmd_gamma': float('inf')}, {'mmd_gamma': 1e308}, {'mmd_gamma': float('nan')},
+    {'mmd_gamma': -1.0},
     {'l3_epsilon': float('inf')}, {'l3_epsilon': 1e30}, {'intervention_range': float('inf')},
-    {'intervention_range': -2.0}, {'eta': float('nan')}, {'eta': 1.5},
-    {'permutations': BIG}, {'num_interventions': BIG}, {'l3_points': BIG}, {'l3_anchors': BIG},
+    {'intervention_range': -2.0}, {'significance': float('nan')}, {'significance': 1.5},
+    {'permutations': BIG}, {'interventions': BIG}, {'l3_points': BIG}, {'l3_anchors': BIG},
     {'samples_per_intervention': BIG}, {'resamples': BIG}, {'pr_samples': BIG}, {'pr_k': BIG},
     {'measures': ['l3', 'nonsense']}, {'measures': ['l3', 'l3']},
     # each within its own limit, together over max_trajectories / max_permutation_work
@@ -53,7 +54,7 @@ BAD_SETTINGS = [
     {'permutations': 1000, 'samples_per_intervention': 400},
 ]
 # (pr_k = BIG is refused earlier by the settings' own pr_samples > pr_k rule, with its reason)
-LIMITED = ('permutations', 'num_interventions', 'l3_points', 'l3_anchors',
+LIMITED = ('permutations', 'interventions', 'l3_points', 'l3_anchors',
            'samples_per_intervention', 'resamples', 'pr_samples')
 
 

@@ -308,8 +308,9 @@ def some_fields(fields: dict, most: int):
 
 
 EVAL_FIELDS = {
-    'gamma': FLOATS, 'num_interventions': UINT32, 'samples_per_intervention': UINT32,
-    'resamples': UINT32, 'permutations': UINT32, 'eta': FLOATS, 'intervention_range': FLOATS,
+    'mmd_gamma': FLOATS, 'interventions': UINT32, 'samples_per_intervention': UINT32,
+    'resamples': UINT32, 'permutations': UINT32, 'significance': FLOATS,
+    'intervention_range': FLOATS,
     'l3_anchors': UINT32, 'l3_points': UINT32, 'l3_train': UINT32, 'l3_epsilon': FLOATS,
     'pr_samples': UINT32, 'pr_k': UINT32, 'seed': UINT32,
     'model_id': st.one_of(st.just('VAE1'), HOSTILE_STRINGS),

@@ -159,7 +159,7 @@ def test_every_socket_of_the_graph_is_on_loopback_and_the_graph_works(
                                        namespace='/net'),
         'evaluator': launch('evaluator', 'evaluator', namespace='/net'),
         'em_trainer': launch('em_trainer', 'em_trainer', namespace='/net'),
-        'bag_recorder': launch('latent_campaign', 'bag_recorder',
+        'bag_recorder': launch('latent_policy_commander', 'bag_recorder',
                                params={'bag_path': str(tmp_path / 'bag'),
                                        'topics': '[joint_states]'}, namespace='/net'),
     }

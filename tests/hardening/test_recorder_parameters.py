@@ -21,7 +21,7 @@ def test_item5_split_seconds_is_live_and_ranged(launch, ros_client, tmp_path):
     from std_msgs.msg import String
     from std_srvs.srv import Trigger
     bag = tmp_path / 'bag'
-    rec = launch('latent_campaign', 'bag_recorder',
+    rec = launch('latent_policy_commander', 'bag_recorder',
                  params={'bag_path': str(bag), 'topics': ['/h25b/chatter']}, namespace='/h25b')
     flush = ros_client.node.create_client(Trigger, '/h25b/bag_recorder/flush')
     ros_client.wait_for_service(flush, STARTUP, rec)

@@ -18,7 +18,7 @@ import time
 
 import pytest
 
-from latent_campaign.processes import executable_path
+from latent_policy_commander.processes import executable_path
 from latent_policy_common.dds import discovery_range
 from lp_testing import campaign_results, claim_domain_for_test
 

@@ -14,8 +14,8 @@ import time
 
 import pytest
 
-from latent_campaign.processes import executable_path
 from latent_campaign.profiles import TINY
+from latent_policy_commander.processes import executable_path
 from lp_testing import campaign_results
 
 TINY_MODELS = frozenset(TINY.models)  # policies/<model>/<seed>: the policies stage's runs

@@ -21,7 +21,7 @@ import time
 
 import pytest
 
-from latent_campaign.processes import clean_fastdds_shm, executable_path
+from latent_policy_commander.processes import clean_fastdds_shm, executable_path
 from lp_testing import campaign_results
 
 pytestmark = pytest.mark.slow

@@ -11,6 +11,7 @@ import shutil
 import pytest
 
 from latent_campaign import prediction as P
+from latent_campaign.profiles import settings_from_profile
 
 ROOT = Path(__file__).resolve().parents[2]
 STUDY = ROOT / 'results' / 'study'
@@ -69,8 +70,8 @@ def test_model_against_rebuilt_demonstrations_or_the_users(tmp_path, capsys, tin
     assert 'reference trajectories: 400 demonstrations rebuilt from' in text.out
     got = json.loads(out.read_text())
     assert got['family'] == 'vae' and math.isfinite(got['predicted_label'])
-    settings = P.settings_from_profile(json.loads((study / 'manifest.json').read_text())
-                                       ['config'])
+    settings = settings_from_profile(json.loads((study / 'manifest.json').read_text())
+                                     ['config'])
     assert EvaluationSettings.from_dict(settings).pr_samples == 300
     want = P.evaluate_in_process(tiny_models / 'VAE1', demo_dataset, settings)
     for k, v in want.items():  # rebuilt from seed 0 and the planner: the same data set

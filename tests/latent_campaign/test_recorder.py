@@ -34,7 +34,7 @@ def _publish_some(ros_client, n_joint=20, n_ep=5):
 
 def test_records_and_decodes_with_two_readers(launch, ros_client, tmp_path):
     bag = tmp_path / 'bag'
-    rec = launch('latent_campaign', 'bag_recorder',
+    rec = launch('latent_policy_commander', 'bag_recorder',
                  params={'bag_path': str(bag), 'split_seconds': 1.0},
                  namespace='/rec')
     _publish_some(ros_client)
@@ -60,7 +60,7 @@ def test_records_and_decodes_with_two_readers(launch, ros_client, tmp_path):
 
 def test_killed_recorder_leaves_an_openable_bag(launch, ros_client, tmp_path):
     bag = tmp_path / 'bag'
-    rec = launch('latent_campaign', 'bag_recorder',
+    rec = launch('latent_policy_commander', 'bag_recorder',
                  params={'bag_path': str(bag), 'split_seconds': 0.5},
                  namespace='/rec')
     _publish_some(ros_client, n_joint=5, n_ep=5)

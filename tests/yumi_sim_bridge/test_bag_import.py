@@ -191,7 +191,7 @@ def test_bag_recorded_from_the_simulator(launch, ros_client, tmp_path, known):
     from latent_policy_msgs.srv import ExecuteTrajectories, ResetScene
     traj, _ = known
     bag = tmp_path / 'bag'
-    rec = launch('latent_campaign', 'bag_recorder',
+    rec = launch('latent_policy_commander', 'bag_recorder',
                  params={'bag_path': str(bag), 'topics': ['/s/joint_states'],
                          'split_seconds': 1.0}, namespace='/s')
     sim = launch('yumi_sim_bridge', 'yumi_sim', params={'joint_state_rate': 5.0},

@@ -3,7 +3,7 @@
 <package format="3">
   <name>latent_campaign</name>
   <version>0.1.0</version>
-  <description>The scripted study of Section 6 of the paper: campaign orchestrator, bag recorder node, bag replay and report.</description>
+  <description>The scripted study of Section 6 of the paper: campaign orchestrator, bag replay and report; its jobs drive their graphs through latent_policy_commander.</description>
   <maintainer email="dev@latent-policy.invalid">latent-policy developers</maintainer>
   <license>MIT</license>
 
@@ -12,6 +12,7 @@
   <exec_depend>latent_policy_common</exec_depend>
   <!-- the node table: its graphs, parameter files -->
   <exec_depend>latent_policy_bringup</exec_depend>
+  <exec_depend>latent_policy_commander</exec_depend>
   <exec_depend>sensor_msgs</exec_depend>
   <exec_depend>geometry_msgs</exec_depend>
   <exec_depend>std_msgs</exec_depend>

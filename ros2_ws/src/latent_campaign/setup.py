@@ -18,12 +18,11 @@ setup(
     maintainer='latent-policy developers',
     maintainer_email='dev@latent-policy.invalid',
     description=('The scripted study of Section 6 of the paper: campaign orchestrator, bag '
-                 'recorder node, bag replay and report.'),
+                 'replay and report.'),
     license='MIT',
     entry_points={
         'console_scripts': [
             'campaign = latent_campaign.campaign:main',
-            'bag_recorder = latent_campaign.recorder_node:main',
             'replay_bags = latent_campaign.replay:main',
             'predict_policy = latent_campaign.prediction:main',
             'reread_findings = latent_campaign.report:reread_main',

@@ -7,8 +7,8 @@
     bundles (export_policy), the visuomotor_policy managed node (camera image to
     right_arm_controller/joint_trajectory), and the deploy command that brings the managed graph
     up and runs seeded trials with Wilson intervals, a bag and a video.  An orchestrator-level
-    package like latent_campaign (whose process and recorder tools deploy reuses); no core
-    package depends on it.</description>
+    package beside latent_campaign (both drive their graphs through latent_policy_commander);
+    no core package depends on it.</description>
   <maintainer email="dev@latent-policy.invalid">latent-policy developers</maintainer>
   <license>MIT</license>
 
@@ -24,7 +24,7 @@
   <exec_depend>em_trainer</exec_depend>
   <exec_depend>generative_models</exec_depend>
   <exec_depend>yumi_sim_bridge</exec_depend>
-  <exec_depend>latent_campaign</exec_depend>
+  <exec_depend>latent_policy_commander</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-torch</exec_depend>
   <exec_depend>python3-opencv</exec_depend>

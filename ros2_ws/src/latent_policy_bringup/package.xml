@@ -17,9 +17,10 @@
   <exec_depend>launch_ros</exec_depend>
   <exec_depend>ament_index_python</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
-  <!-- the packages whose nodes the graphs start.  The graphs also start latent_campaign's
-       bag_recorder and latent_deploy's visuomotor_policy (and deploy.launch.py reads a bundle
-       with latent_deploy.bundle); those two packages depend on this one (they read its table),
+  <!-- the packages whose nodes the graphs start.  The graphs also start
+       latent_policy_commander's bag_recorder and latent_deploy's visuomotor_policy (and
+       deploy.launch.py reads a bundle with latent_deploy.bundle); those two packages depend on
+       this one (they read its table),
        so naming them here would be a dependency cycle that colcon refuses to order:
        tests/test_bringup.py checks that every executable of the table is installed. -->
   <exec_depend>yumi_sim_bridge</exec_depend>

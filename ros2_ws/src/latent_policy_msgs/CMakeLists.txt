@@ -16,6 +16,7 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/EvaluationSamples.msg"
   "msg/ModelMetrics.msg"
   "msg/SceneOutcome.msg"
+  "msg/ItemStatus.msg"
   "srv/ResetScene.srv"
   "srv/ResetScenes.srv"
   "srv/ExecuteTrajectories.srv"

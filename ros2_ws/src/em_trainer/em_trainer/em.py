@@ -55,6 +55,7 @@ from em_trainer.policies import (
     diag_gaussian_log_prob,
 )
 from latent_policy_common import contracts
+from latent_policy_common.graph_contract import EM_CONFIG_PAPER, EM_CONFIG_TUNED
 from latent_policy_common.seeding import rng_for, seed_words, torch_generator
 
 logger = logging.getLogger('em_trainer')
@@ -202,9 +203,8 @@ class EMConfig:
         return cls(**d)
 
 
-# Named EM configurations (the TrainPolicy goal's ``em_config``, train_policy --em-config).
-EM_CONFIG_TUNED = 'tuned'
-EM_CONFIG_PAPER = 'paper'
+# Named EM configurations (the TrainPolicy goal's ``em_config``, train_policy --em-config):
+# EM_CONFIG_TUNED and EM_CONFIG_PAPER, named in latent_policy_common.graph_contract.
 
 
 def em_config_overrides(name: str, batch_size: int) -> dict[str, Any]:

@@ -32,11 +32,11 @@ from pathlib import Path
 import time
 
 from rclpy.node import Node
-from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from em_trainer.cli import make_config
 from latent_policy_common import contracts
 from latent_policy_common import conversions as cv
+from latent_policy_common import graph_contract as gc
 from latent_policy_common.node_runtime import (
     OneGoalAtATime,
     check_writable_dir,
@@ -45,6 +45,7 @@ from latent_policy_common.node_runtime import (
     finish_goal,
     forward_logging,
     live_parameters,
+    qos_profile,
     run_node,
 )
 from latent_policy_common.peers import (
@@ -55,10 +56,6 @@ from latent_policy_common.peers import (
 )
 from latent_policy_msgs.action import TrainPolicy
 from latent_policy_msgs.msg import Episode
-
-EPISODE_QOS = QoSProfile(depth=5000, history=HistoryPolicy.KEEP_LAST,
-                         reliability=ReliabilityPolicy.RELIABLE)
-
 
 # The peers' limit parameters that bound one request (yumi_sim, trajectory_generator).
 SIM_LIMITS = ('max_scenes', 'max_batch_pixels', 'image_width', 'image_height',
@@ -153,10 +150,11 @@ class EMTrainerNode(Node):
         import torch
         torch.set_num_threads(max(1, threads))
         self.simulator = SimulatorPeer(self, timeout,
-                                       calls=('reset_scenes', 'execute_trajectories'))
+                                       calls=(gc.RESET_SCENES, gc.EXECUTE_TRAJECTORIES))
         self.generator = GeneratorPeer(self, timeout)
-        self.episode_pub = self.create_publisher(Episode, 'episodes', EPISODE_QOS)
-        self.server = OneGoalAtATime(self, TrainPolicy, 'train_policy', self.execute,
+        self.episode_pub = self.create_publisher(Episode, gc.EPISODES.name,
+                                                 qos_profile(gc.EPISODES))
+        self.server = OneGoalAtATime(self, TrainPolicy, gc.TRAIN_POLICY, self.execute,
                                      'a training run')
         live_parameters(self, {
             'peer_timeout': (None, self.set_timeout),
@@ -240,8 +238,7 @@ class EMTrainerNode(Node):
         from em_trainer.runs import run_training
         goal = goal_handle.request
         # A run with a non-default EM configuration gets its own id (and campaign folder).
-        suffix = f'_{goal.em_config}_em' if goal.em_config not in ('', 'tuned') else ''
-        run_id = f'{model_id or "baseline"}{suffix}/{goal.seed}'
+        run_id = gc.run_id(model_id, goal.em_config, goal.seed)
 
         def on_episodes(batch):
             stamp = self.get_clock().now().to_msg()

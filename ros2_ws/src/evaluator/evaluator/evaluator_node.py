@@ -31,18 +31,16 @@ Writable parameters (applied at run time): batch_size, peer_timeout; the others 
 """
 from __future__ import annotations
 
-from dataclasses import replace
 from pathlib import Path
 import time
-from typing import Any
 import uuid
 
 import numpy as np
 from rclpy.node import Node
-from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from evaluator import metrics as M
-from evaluator.ros_conversions import metrics_msg, record_to_msg
+from evaluator.ros_conversions import metrics_msg, record_to_msg, settings_from_goal
+from latent_policy_common import graph_contract as gc
 from latent_policy_common.dataset import load_dataset
 from latent_policy_common.files import UnsafeFolderError, json_bytes, write_in_folder
 from latent_policy_common.node_runtime import (
@@ -52,6 +50,7 @@ from latent_policy_common.node_runtime import (
     declare,
     finish_goal,
     live_parameters,
+    qos_profile,
     run_node,
 )
 from latent_policy_common.peers import (
@@ -62,9 +61,6 @@ from latent_policy_common.peers import (
 )
 from latent_policy_msgs.action import EvaluateModel
 from latent_policy_msgs.msg import EvaluationSamples, ModelMetrics
-
-RELIABLE = QoSProfile(depth=1000, history=HistoryPolicy.KEEP_LAST,
-                      reliability=ReliabilityPolicy.RELIABLE)
 
 # Per-goal limits: (parameter, settings field, default, description).  See the module docstring.
 GOAL_LIMITS = (
@@ -90,27 +86,6 @@ def sampled_trajectories(settings: M.EvaluationSettings, latent_dim: int) -> int
     if M.MEASURE_PRECISION_RECALL in settings.measures:
         total += settings.pr_samples
     return total
-
-
-def settings_from_goal(goal) -> M.EvaluationSettings:
-    """Goal fields -> EvaluationSettings; 0 / '' / empty take the paper's defaults."""
-    base = M.EvaluationSettings()
-    kw: dict[str, Any] = {'seed': int(goal.seed)}
-    if goal.measures:
-        kw['measures'] = tuple(goal.measures)
-    pairs = (('mmd_gamma', goal.gamma), ('interventions', goal.num_interventions),
-             ('samples_per_intervention', goal.samples_per_intervention),
-             ('resamples', goal.resamples), ('permutations', goal.permutations),
-             ('significance', goal.eta), ('intervention_range', goal.intervention_range),
-             ('l3_anchors', goal.l3_anchors), ('l3_points', goal.l3_points),
-             ('l3_train', goal.l3_train), ('l3_epsilon', goal.l3_epsilon),
-             ('pr_samples', goal.pr_samples), ('pr_k', goal.pr_k))
-    for name, value in pairs:
-        if value != 0:
-            default = getattr(base, name)
-            kw[name] = float(value) if default is None else type(default)(value)
-    # Out-of-range values reach the settings' own validation, which gives the reason.
-    return replace(base, **kw)
 
 
 class EvaluatorNode(Node):
@@ -142,12 +117,13 @@ class EvaluatorNode(Node):
                                             'Most trajectories sampled by one goal',
                                             read_only=True, integer_range=(1, 1 << 31)))
         self.generator = GeneratorPeer(self, timeout)
-        self.simulator = SimulatorPeer(self, timeout, calls=('execute_trajectories',))
-        self.samples_pub = self.create_publisher(EvaluationSamples, 'evaluation_samples',
-                                                 RELIABLE)
-        self.metrics_pub = self.create_publisher(ModelMetrics, 'metrics', RELIABLE)
+        self.simulator = SimulatorPeer(self, timeout, calls=(gc.EXECUTE_TRAJECTORIES,))
+        self.samples_pub = self.create_publisher(EvaluationSamples, gc.EVALUATION_SAMPLES.name,
+                                                 qos_profile(gc.EVALUATION_SAMPLES))
+        self.metrics_pub = self.create_publisher(ModelMetrics, gc.METRICS.name,
+                                                 qos_profile(gc.METRICS))
         self._datasets: dict[str, object] = {}
-        self.server = OneGoalAtATime(self, EvaluateModel, 'evaluate_model', self.execute,
+        self.server = OneGoalAtATime(self, EvaluateModel, gc.EVALUATE_MODEL, self.execute,
                                      'an evaluation')
         live_parameters(self, {'batch_size': (None, lambda v: setattr(self, 'batch_size', v)),
                                'peer_timeout': (None, self.set_timeout)})

@@ -1,4 +1,5 @@
-"""EvaluationSamples / ModelMetrics <-> the evaluator core's records and results.
+"""EvaluationSamples / ModelMetrics / the EvaluateModel goal <-> the evaluator core's records,
+results and settings.
 
 The conversion pairs of the evaluator's message family, next to each other (round-trip tested
 in tests/evaluator/test_evaluator_node.py).  ``msg_to_record`` only reads fields, so it works
@@ -8,13 +9,59 @@ which the two builders import when called.
 """
 from __future__ import annotations
 
+from dataclasses import replace
 import json
 import math
+from typing import Any
 
 import numpy as np
 
 from evaluator.samples import SampleRecord
+from evaluator.settings import EvaluationSettings
 from latent_policy_common import conversions as cv
+
+# The EvaluationSettings fields an EvaluateModel goal carries besides seed and measures, each
+# under its own name (0 there: the default); the other settings keep their defaults.
+GOAL_SETTINGS = ('mmd_gamma', 'interventions', 'samples_per_intervention', 'resamples',
+                 'permutations', 'significance', 'intervention_range', 'l3_anchors',
+                 'l3_points', 'l3_train', 'l3_epsilon', 'pr_samples', 'pr_k')
+
+
+def settings_to_goal(settings: EvaluationSettings, model_id: str, dataset_path: str,
+                     output_dir: str):
+    """EvaluationSettings (+ what to score, the data set, where to write) -> an EvaluateModel
+    goal.  ValueError for a setting the goal cannot carry that is not its default (the
+    evaluator would score with the default)."""
+    from latent_policy_msgs.action import EvaluateModel
+    carried = {'seed', 'measures', *GOAL_SETTINGS}
+    base = EvaluationSettings()
+    lost = [f for f, v in settings.to_dict().items()
+            if f not in carried and v != base.to_dict()[f]]
+    if lost:
+        raise ValueError(f'an EvaluateModel goal cannot carry the settings {lost}')
+    goal = EvaluateModel.Goal(model_id=model_id, seed=int(settings.seed),
+                              measures=list(settings.measures), dataset_path=dataset_path,
+                              output_dir=output_dir)
+    for name in GOAL_SETTINGS:
+        value = getattr(settings, name)
+        setattr(goal, name, type(getattr(goal, name))(
+            0 if value is None else value))  # 0: the prior's range (intervention_range)
+    return goal
+
+
+def settings_from_goal(goal) -> EvaluationSettings:
+    """EvaluateModel goal -> EvaluationSettings; 0 / '' / empty take the paper's defaults.
+    Out-of-range values reach the settings' own validation, which gives the reason."""
+    base = EvaluationSettings()
+    kw: dict[str, Any] = {'seed': int(goal.seed)}
+    if goal.measures:
+        kw['measures'] = tuple(goal.measures)
+    for name in GOAL_SETTINGS:
+        value = getattr(goal, name)
+        if value != 0:
+            default = getattr(base, name)
+            kw[name] = float(value) if default is None else type(default)(value)
+    return replace(base, **kw)
 
 
 def record_to_msg(rec: SampleRecord, evaluation_id: str, model_id: str, stamp):

@@ -31,7 +31,6 @@ import threading
 
 import numpy as np
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
-from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from std_msgs.msg import Float32MultiArray
 from trajectory_msgs.msg import JointTrajectory
 
@@ -45,14 +44,11 @@ from generative_models.registry import (
     model_fingerprint,
 )
 from latent_policy_common import conversions as cv
+from latent_policy_common import graph_contract as gc
 from latent_policy_common.managed import ManagedNode, run_managed_node
-from latent_policy_common.node_runtime import declare, guarded
+from latent_policy_common.node_runtime import declare, guarded, qos_profile
 from latent_policy_msgs.msg import ModelInfo
 from latent_policy_msgs.srv import GenerateTrajectories, SelectModel
-
-LATCHED = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
-                     durability=DurabilityPolicy.TRANSIENT_LOCAL)
-RELIABLE = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
 
 
 def model_info(model, folder) -> ModelInfo:
@@ -96,15 +92,17 @@ class TrajectoryGeneratorNode(ManagedNode):
         self.cache: OrderedDict[tuple[str, str], TrajectoryModel] = OrderedDict()
         self.model_folder = ''
         self.model: TrajectoryModel | None = None
-        self.info_pub = self.create_publisher(ModelInfo, 'model_info', LATCHED)
-        self.traj_pub = self.create_publisher(JointTrajectory, 'trajectory', RELIABLE)
+        self.info_pub = self.create_publisher(ModelInfo, gc.MODEL_INFO.name,
+                                              qos_profile(gc.MODEL_INFO))
+        self.traj_pub = self.create_publisher(JointTrajectory, gc.TRAJECTORY.name,
+                                              qos_profile(gc.TRAJECTORY))
         group = MutuallyExclusiveCallbackGroup()
-        self.create_service(GenerateTrajectories, 'generate_trajectories',
+        self.create_service(GenerateTrajectories, gc.GENERATE_TRAJECTORIES,
                             guarded(self, self.on_generate), callback_group=group)
-        self.create_service(SelectModel, 'select_model', guarded(self, self.on_select),
+        self.create_service(SelectModel, gc.SELECT_MODEL, guarded(self, self.on_select),
                             callback_group=group)
-        self.create_subscription(Float32MultiArray, 'latent_action', self.on_latent, RELIABLE,
-                                 callback_group=group)
+        self.create_subscription(Float32MultiArray, gc.LATENT_ACTION.name, self.on_latent,
+                                 qos_profile(gc.LATENT_ACTION), callback_group=group)
 
     # --- lifecycle ------------------------------------------------------------------------
     def load(self) -> None:

@@ -1,2 +1,2 @@
-"""The scripted study of Section 6 of the paper: campaign orchestrator, bag recorder node,
-bag replay and report."""
+"""The scripted study of Section 6 of the paper: campaign orchestrator, bag replay and
+report."""

@@ -56,7 +56,6 @@ import zlib
 from latent_campaign import schedule
 from latent_campaign.jobs import JobContext
 from latent_campaign.manifest import DONE, RUNNING, Manifest
-from latent_campaign.processes import STOP, Interrupted
 from latent_campaign.profiles import PROFILES, Profile
 from latent_campaign.progress import (
     Board,
@@ -72,6 +71,8 @@ from latent_campaign.progress import (
     this_machine,
 )
 from latent_campaign.stages import STAGES
+from latent_policy_commander.processes import STOP, Interrupted
+from latent_policy_common import graph_contract as gc
 from latent_policy_common.dds import discovery_range
 from latent_policy_common.files import write_json
 
@@ -134,7 +135,8 @@ class Campaign:
 
     def policy_dir(self, run_name: str, seed: int) -> Path:
         """policies/<run_name>/<seed>/: run_name is the model id, 'baseline', or
-        '<model id>_paper_em' for the faithful-EM comparison (the trainer's run id)."""
+        '<model id>_paper_em' for the faithful-EM comparison (graph_contract.run_name, the
+        trainer's run id)."""
         return self.folder / 'policies' / run_name / str(seed)
 
     # --- the executor ------------------------------------------------------------------------
@@ -211,7 +213,7 @@ class Campaign:
         for stage, runs, iterations, em_config in self.policy_runs():
             if want(stage):
                 for m, method, seed in runs:
-                    run_name = m + (f'_{em_config}_em' if em_config else '')
+                    run_name = gc.run_name(m, em_config)
                     if not (self.policy_dir(run_name, seed) / 'run.json').is_file():
                         self.submit(stage, f'{run_name}/{seed}', jobs.policy_job, ctx, stage, m,
                                     method, seed, iterations, em_config,

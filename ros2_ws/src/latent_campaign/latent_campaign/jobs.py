@@ -28,15 +28,16 @@ from pathlib import Path
 import subprocess
 import time
 
-from latent_campaign.processes import (
+from latent_campaign.profiles import Profile
+from latent_policy_bringup.graphs import GRAPHS
+from latent_policy_commander.processes import (
     STOP,
     Interrupted,
     executable_path,
     start_child,
     stop_children,
 )
-from latent_campaign.profiles import Profile
-from latent_policy_bringup.graphs import GRAPHS
+from latent_policy_common import graph_contract as gc
 from latent_policy_common.files import read_json, write_json
 
 
@@ -268,10 +269,11 @@ def job_graph(ctx: JobContext, job: str, stop: JobStop, graph: str):
     """A graph of its own for one job: the nodes of ``GRAPHS[graph]`` (latent_policy_bringup:
     each with its parameter file and the graph's overrides; its bag recorder into a fresh
     bags/<job>_<k>, started with the nodes: :func:`recording`) on a domain id of its own,
-    namespace /<campaign>/<job>; node logs in logs/<job>/.  Yields its :class:`CampaignTasks`.
-    Stopped (SIGINT, SIGKILL after the grace period) when the job ends, however it ends."""
-    from latent_campaign.graph import Graph
-    from latent_campaign.tasks import CampaignTasks
+    namespace /<campaign>/<job>; node logs in logs/<job>/.  Yields its
+    :class:`~latent_policy_commander.commander.Commander`.  Stopped (SIGINT, SIGKILL after the
+    grace period) when the job ends, however it ends."""
+    from latent_policy_commander.commander import Commander
+    from latent_policy_commander.graph import Graph
     p, spec = ctx.profile, GRAPHS[graph]
     bag = new_bag(ctx.root, job)
     values = {'execution_mode': p.execution_mode, 'seed': p.seed, 'device': ctx.device,
@@ -284,7 +286,7 @@ def job_graph(ctx: JobContext, job: str, stop: JobStop, graph: str):
         t0 = time.monotonic()
         try:
             g.add_graph(spec, values)
-            tasks = CampaignTasks(g, grace=stop.grace)
+            tasks = Commander(g, grace=stop.grace)
             tasks.recorder_started(bag, spec.node('bag_recorder').parameters['topics'])
             yield tasks
         finally:
@@ -310,7 +312,7 @@ def recording(ctx: JobContext, tasks, job: str) -> Path:
 
 @_interruptible
 def evaluation_job(ctx: JobContext, model_id: str, _model=None) -> dict:
-    from latent_campaign.tasks import EVALUATE, GoalFailed
+    from latent_policy_commander.commander import EVALUATE, GoalFailed
     stop = JobStop(ctx)
     if (ctx.root / 'metrics' / f'{model_id}.json').is_file():
         return {'model_id': model_id}
@@ -322,7 +324,7 @@ def evaluation_job(ctx: JobContext, model_id: str, _model=None) -> dict:
         bag = recording(ctx, tasks, job)
         try:
             res = tasks.evaluate(model_id, str(ctx.root / 'dataset'), str(ctx.root / 'metrics'),
-                                 ctx.profile, on_feedback=lambda f: emit(
+                                 ctx.profile.evaluation_settings(), on_feedback=lambda f: emit(
                                      ctx, ev='progress', stage='evaluation', key=model_id, n=0,
                                      text=f'{f["stage"]} {f["progress"]:.0%}'))
         except GoalFailed as e:
@@ -330,7 +332,8 @@ def evaluation_job(ctx: JobContext, model_id: str, _model=None) -> dict:
         # The recorder lags the evaluator on the large sample records (precision/recall's
         # generated set is one message of MBs): stop it once it holds the metrics and every
         # record (a bag that lost one could not be replayed).
-        tasks.stop_recording({'metrics': 1, 'evaluation_samples': res['samples_published']})
+        tasks.stop_recording({gc.METRICS.name: 1,
+                             gc.EVALUATION_SAMPLES.name: res['samples_published']})
     return {'model_id': model_id, 'bag': bag.name, 'seconds': time.monotonic() - t0}
 
 
@@ -341,10 +344,10 @@ def policy_job(ctx: JobContext, stage: str, model_id: str, method: str, seed: in
     run's best episode (for the stage's showcase)."""
     import threading
 
-    from latent_campaign.tasks import TRAIN_POLICY, GoalFailed
+    from latent_policy_commander.commander import TRAIN_POLICY, GoalFailed
     p, stop = ctx.profile, JobStop(ctx)
-    run_name = model_id + (f'_{em_config}_em' if em_config else '')
-    key = f'{run_name}/{seed}'
+    run_name = gc.run_name(model_id, em_config)
+    key = gc.run_id(model_id, em_config, seed)
     out = ctx.root / 'policies' / run_name / str(seed)
     if (out / 'run.json').is_file():
         return {'key': key, 'run': read_json(out / 'run.json'), 'best': {}}
@@ -370,12 +373,12 @@ def policy_job(ctx: JobContext, stage: str, model_id: str, method: str, seed: in
         except GoalFailed as e:
             raise JobError(f'policy training {key} failed: {e.message}') from e
         run = {'model_id': model_id, 'method': method, 'seed': seed,
-               'em_config': em_config or 'tuned',
+               'em_config': em_config or gc.EM_CONFIG_TUNED,
                **{k: res[k] for k in ('max_average_reward', 'mean_rewards', 'success_rates',
                                       'episodes', 'episodes_to_target')},
                'reward_target': p.reward_target}
         write_json(out / 'run.json', run)
-        tasks.stop_recording({'episodes': res['episodes_seen']})
+        tasks.stop_recording({gc.EPISODES.name: res['episodes_seen']})
     with lock:
         return {'key': key, 'run': run, 'best': dict(best), 'bag': bag.name}
 
@@ -385,7 +388,7 @@ def showcase_job(ctx: JobContext, stage: str, best: dict) -> dict:
     """The stage's best episode as a robot would show it, into bags/<stage>_showcase_<k>: the
     scene's camera image (640 x 480), then its trajectory as a motion (a joint state per
     0.1 s)."""
-    from latent_campaign.tasks import SHOWCASE, GoalFailed
+    from latent_policy_commander.commander import SHOWCASE, GoalFailed
     if 'trajectory' not in best:
         return {}
     stop = JobStop(ctx)

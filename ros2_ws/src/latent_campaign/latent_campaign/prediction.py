@@ -311,23 +311,7 @@ def evaluate_in_process(model_dir: Path, dataset: Path, settings_dict: Mapping[s
     return {f: float(getattr(res, f)) for f in FEATURES}
 
 
-# The campaign profile's evaluation fields (manifest.json 'config') -> EvaluationSettings, as
-# the campaign's evaluate goal maps them (latent_campaign.tasks, evaluator_node).
-PROFILE_TO_SETTINGS = (('seed', 'seed'), ('gamma', 'mmd_gamma'),
-                       ('num_interventions', 'interventions'),
-                       ('samples_per_intervention', 'samples_per_intervention'),
-                       ('resamples', 'resamples'), ('permutations', 'permutations'),
-                       ('eta', 'significance'), ('l3_anchors', 'l3_anchors'),
-                       ('l3_points', 'l3_points'), ('l3_train', 'l3_train'),
-                       ('l3_epsilon', 'l3_epsilon'), ('pr_samples', 'pr_samples'),
-                       ('pr_k', 'pr_k'))
 FAMILY_OF_PRIOR = {'normal': 'vae', 'uniform': 'infogan'}
-
-
-def settings_from_profile(config: Mapping[str, Any]) -> dict[str, Any]:
-    """EvaluationSettings fields from a manifest's profile config (0 keeps the default)."""
-    return {dst: config[src] for src, dst in PROFILE_TO_SETTINGS
-            if src in config and (config[src] != 0 or src == 'seed')}
 
 
 def regenerate_dataset(config: Mapping[str, Any], dest: Path) -> Path:
@@ -349,6 +333,7 @@ def regenerate_dataset(config: Mapping[str, Any], dest: Path) -> Path:
 
 def _study_settings(study: Path) -> tuple[dict[str, Any], str]:
     """The study's evaluation settings and where they came from."""
+    from latent_campaign.profiles import settings_from_profile
     from latent_policy_common.files import read_json
     some = next(iter(sorted((study / 'metrics').glob('[!a]*.json'))), None) \
         if (study / 'metrics').is_dir() else None

@@ -2,7 +2,8 @@
 within 3 hours on 2 CPU cores), a quick one for 2 CPU cores, a tiny one for tests."""
 from __future__ import annotations
 
-from dataclasses import dataclass, field, replace
+from dataclasses import asdict, dataclass, field, replace
+from typing import Any, Mapping
 
 from evaluator.settings import EvaluationSettings
 from generative_models.grid import PAPER_GRID, QUICK_IDS
@@ -57,6 +58,28 @@ class Profile:
     # ROS graph
     execution_mode: str = 'kinematic'
     extra: dict = field(default_factory=dict)
+
+    def evaluation_settings(self) -> EvaluationSettings:
+        """The evaluator's settings of this profile (what every evaluation job scores with)."""
+        return EvaluationSettings(**settings_from_profile(asdict(self)))
+
+
+# The profile's evaluation fields (also manifest.json 'config') -> EvaluationSettings fields.
+PROFILE_TO_SETTINGS = (('seed', 'seed'), ('gamma', 'mmd_gamma'),
+                       ('num_interventions', 'interventions'),
+                       ('samples_per_intervention', 'samples_per_intervention'),
+                       ('resamples', 'resamples'), ('permutations', 'permutations'),
+                       ('eta', 'significance'), ('l3_anchors', 'l3_anchors'),
+                       ('l3_points', 'l3_points'), ('l3_train', 'l3_train'),
+                       ('l3_epsilon', 'l3_epsilon'), ('pr_samples', 'pr_samples'),
+                       ('pr_k', 'pr_k'))
+
+
+def settings_from_profile(config: Mapping[str, Any]) -> dict[str, Any]:
+    """EvaluationSettings fields from a profile's fields or a manifest's profile config (0
+    keeps the default)."""
+    return {dst: config[src] for src, dst in PROFILE_TO_SETTINGS
+            if src in config and (config[src] != 0 or src == 'seed')}
 
 
 PAPER = Profile(name='paper')

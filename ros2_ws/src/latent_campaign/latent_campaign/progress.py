@@ -34,7 +34,7 @@ def reference() -> dict:
     """config/reference_rates.json: {'machine': {...}, 'measured', 'campaigns', 'rates'}
     (installed to share/latent_campaign/; read from the source tree outside an install)."""
     try:
-        from latent_campaign.processes import share_file
+        from latent_policy_commander.processes import share_file
         path = share_file('latent_campaign', REFERENCE_FILE)
     except (FileNotFoundError, RuntimeError, KeyError):
         path = Path(__file__).resolve().parents[1] / REFERENCE_FILE

@@ -9,6 +9,7 @@ from typing import Any
 
 import numpy as np
 
+from latent_policy_common import graph_contract as gc
 from latent_policy_common.files import atomic_write, read_json
 
 MEASURES = ('dip', 'dir', 'l3_mse', 'precision', 'recall')
@@ -21,7 +22,6 @@ LABEL = 'label'
 read with Figure 3, which plots the mean over the seeds)."""
 LABEL_MAX_OVER_SEEDS = 'label_max_over_seeds'
 """Sensitivity variant: the maximum over seeds of each seed's maximum (biased upward)."""
-FAITHFUL_SUFFIX = '_paper_em'
 
 
 def _nan(v):
@@ -65,9 +65,9 @@ def labels(runs: list[dict], target: float) -> dict[str, Any]:
             'n_seeds': len(runs), 'episodes_to_target': first_crossing(eps, mean, target)}
 
 
-def model_rows(folder: Path, profile, run_suffix: str = '') -> list[dict[str, Any]]:
+def model_rows(folder: Path, profile, em_config: str = '') -> list[dict[str, Any]]:
     """One row per model: training parameters and losses (Tables 1-2), the five measures, and
-    the labels of its policy runs policies/<model id><run_suffix>/."""
+    the labels of its policy runs with ``em_config`` (policies/<graph_contract.run_name>/)."""
     rows = []
     for model_id in profile.models:
         spec = read_json(folder / 'models' / model_id / 'spec.json')
@@ -83,7 +83,8 @@ def model_rows(folder: Path, profile, run_suffix: str = '') -> list[dict[str, An
                'm_loss': _nan(losses.get('m_loss'))}
         row.update({k: _nan(metrics['measures'].get(k)) for k in
                     ('dip', 'dir', 'l3_mse', 'l3_rmse_x1000', 'precision', 'recall')})
-        row.update(labels(load_runs(folder, model_id + run_suffix), profile.reward_target))
+        row.update(labels(load_runs(folder, gc.run_name(model_id, em_config)),
+                          profile.reward_target))
         rows.append(row)
     return rows
 
@@ -136,7 +137,7 @@ def faithful_comparison(folder: Path, profile, rows: list[dict]) -> dict[str, An
     from latent_campaign.prediction import spearman
     if not profile.faithful_seeds:
         return None
-    faithful = model_rows(folder, profile, FAITHFUL_SUFFIX)
+    faithful = model_rows(folder, profile, gc.EM_CONFIG_PAPER)
     both = [(t, f) for t, f in zip(rows, faithful)
             if math.isfinite(t[LABEL]) and math.isfinite(f[LABEL])]
     if len(both) < 3:

@@ -40,6 +40,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Callable
 
+from latent_policy_common import graph_contract as gc
+
 STAGE_ORDER = ('dataset', 'models', 'evaluation', 'policies', 'baseline', 'faithful_em',
                'analysis', 'report')
 JOB_STAGES = STAGE_ORDER[:6]
@@ -81,7 +83,8 @@ def policy_runs(profile) -> list[tuple[str, list[tuple[str, str, int]], int, str
                     p.baseline_iterations or p.em_iterations, ''))
     if p.faithful_seeds:
         out.append(('faithful_em', [(m, 'latent', s) for m in p.models
-                                    for s in p.faithful_seeds], p.em_iterations, 'paper'))
+                                    for s in p.faithful_seeds], p.em_iterations,
+                    gc.EM_CONFIG_PAPER))
     return out
 
 
@@ -116,8 +119,7 @@ def plan_jobs(profile, stages: list[str], item_done: Callable[[str, str], bool] 
             continue
         n = len(jobs)
         for m, method, seed in runs:
-            run_name = m + (f'_{em_config}_em' if em_config else '')
-            item = f'{run_name}/{seed}'
+            item = gc.run_id(m, em_config, seed)
             if not done(stage, item):
                 dep = (models[m],) if m in models else ds if method != 'latent' else ()
                 jobs.append(PlannedJob(stage, item, 'policy', dep, priority(stage),

@@ -30,13 +30,15 @@ import json
 import os
 from pathlib import Path
 import sys
-import threading
 import time
 import zlib
 
 import numpy as np
 
 from latent_policy_bringup.graphs import GRAPHS
+from latent_policy_commander.commander import PICK, Commander
+from latent_policy_commander.graph import Graph
+from latent_policy_common import graph_contract as gc
 from latent_policy_common.files import write_json
 
 GRAPH = GRAPHS['deploy']  # the deployed graph's nodes and parameters (latent_policy_bringup)
@@ -52,78 +54,6 @@ STATUS_NO_RESULT = -1  # the policy node gave no result at all (it died or hung)
 
 def say(msg: str) -> None:
     print(f'[deploy] {msg}', flush=True)
-
-
-class DeployedGraph:
-    """The deployed graph as tasks (nav2's BasicNavigator style): lifecycle transitions and
-    picks; callers never build goals or touch rclpy."""
-
-    def __init__(self, graph):
-        from lifecycle_msgs.srv import ChangeState, GetState
-        from rclpy.qos import QoSProfile, ReliabilityPolicy
-        from sensor_msgs.msg import JointState
-
-        from latent_policy_msgs.action import PickObject
-        self.g, self.PickObject = graph, PickObject
-        node = graph.node
-        self.change = {n: node.create_client(ChangeState, f'{n}/change_state') for n in MANAGED}
-        self.get = {n: node.create_client(GetState, f'{n}/get_state') for n in MANAGED}
-        self.pick_client = graph.action_client(PickObject, 'pick')  # rclpy#1123-safe
-        self.lock = threading.Lock()
-        self.motion: list[np.ndarray] = []
-        node.create_subscription(JointState, 'joint_states', self._on_joint_state,
-                                 QoSProfile(depth=500, reliability=ReliabilityPolicy.RELIABLE))
-
-    def _on_joint_state(self, msg) -> None:
-        if len(msg.velocity):  # a motion step (the idle timer publishes positions only)
-            with self.lock:
-                self.motion.append(np.array(msg.position))
-
-    def take_motion(self) -> np.ndarray:
-        with self.lock:
-            out, self.motion = self.motion, []
-        return np.array(out)
-
-    def wait_ready(self, timeout: float = 90.0) -> None:
-        for n in MANAGED:
-            self.g.wait_for_service(self.change[n], timeout)
-            self.g.wait_for_service(self.get[n], timeout)
-        self.g.wait_for_action(self.pick_client, timeout)
-
-    def state(self, node: str) -> str:
-        from lifecycle_msgs.srv import GetState
-        return self.g.call(self.get[node], GetState.Request(), timeout=30.0).current_state.label
-
-    def transition(self, node: str, label: str) -> str:
-        """Trigger a transition by label ('configure', 'activate', ...); the new state."""
-        from lifecycle_msgs.msg import Transition
-        from lifecycle_msgs.srv import ChangeState
-        before = self.state(node)
-        ok = self.g.call(self.change[node], ChangeState.Request(
-            transition=Transition(label=label)), timeout=120.0,
-            resend_after=None).success  # a transition is not idempotent
-        after = self.state(node)
-        say(f'{node}: {before} --{label}--> {after}')
-        if not ok:
-            raise RuntimeError(f'{node}: transition {label} failed in state {before} (see '
-                               f'{self.g.log_dir / (node + ".log")})')
-        return after
-
-    def pick(self, seed: int, sample: bool, sample_seed: int, timeout: float):
-        """One pick after resetting the scene of ``seed``: the PickObject result, or None when
-        the policy node gave none within ``timeout`` + 15 s."""
-        goal = self.PickObject.Goal(source=self.PickObject.Goal.SOURCE_RESET_SCENE,
-                                    seed=int(seed), sample=sample, sample_seed=int(sample_seed),
-                                    timeout=float(timeout))
-        from latent_policy_common.node_runtime import (
-            GoalRejectedError,
-            PeerUnavailableError,
-            run_goal,
-        )
-        try:  # a goal or result response lost to discovery is recovered (run_goal)
-            return run_goal(self.pick_client, goal, timeout + 15.0, accept_timeout=30.0)
-        except (GoalRejectedError, PeerUnavailableError, TimeoutError):
-            return None
 
 
 def trial_record(index: int, seed: int, res, no_result_reason: str) -> dict:
@@ -255,28 +185,33 @@ def prepare_bundle(args):
     return out, bundle_dir, PolicyBundle(bundle_dir)
 
 
-def bring_up(g, args, bundle, bundle_dir: Path, out: Path, timeout: float) -> DeployedGraph:
+def bring_up(g, args, bundle, bundle_dir: Path, out: Path, timeout: float) -> Commander:
     """The robot-like graph in ``g`` (GRAPHS['deploy']): simulator, generator and policy as
     managed nodes (configured and activated here) and the bag recorder, subscribed to every
-    topic."""
-    from latent_campaign.tasks import wait_for_recorder
+    topic; its commander."""
+    cmd = Commander(g)
+    bag = (out / 'bag').resolve()
     g.add_graph(GRAPH, {'execution_mode': args.mode, 'motion_realtime': args.realtime,
                         'models_dir': str(bundle.models_dir.resolve()),
                         'model': bundle.model_id, 'bundle': str(bundle_dir.resolve()),
-                        'pick_timeout': timeout, 'bag_path': str((out / 'bag').resolve())})
+                        'pick_timeout': timeout, 'bag_path': str(bag)})
+    cmd.recorder_started(bag, BAG_TOPICS)
     write_json(out / 'graph.json', {'domain_id': g.domain_id, 'namespace': NAMESPACE,
                                     'nodes': {n: p.pid for n, p in g.procs.items()}})
     say(f'graph: {", ".join(g.procs)} (ROS_DOMAIN_ID {g.domain_id}, namespace {NAMESPACE})')
-    dg = DeployedGraph(g)
-    dg.wait_ready()
-    for label in ('configure', 'activate'):
-        for n in MANAGED:
-            dg.transition(n, label)
-    wait_for_recorder(g, BAG_TOPICS)
-    return dg
+    cmd.watch_motion()
+    cmd.wait_for_lifecycle(MANAGED, 90.0)
+    cmd.wait_until_ready(PICK, 90.0)
+    cmd.lifecycle_up(MANAGED, say_transition)
+    cmd.wait_for_recorder()
+    return cmd
 
 
-def run_trials(dg: DeployedGraph, g, seeds, args, timeout: float, out: Path):
+def say_transition(node: str, before: str, label: str, after: str) -> None:
+    say(f'{node}: {before} --{label}--> {after}')
+
+
+def run_trials(dg: Commander, g, seeds, args, timeout: float, out: Path):
     """One pick goal per held-out scene seed, each trial's record written as it ends; stops
     early when a node died.  Returns (records, motions of the video trials, seconds)."""
     records: list[dict] = []
@@ -372,8 +307,6 @@ def main(argv=None) -> int:
         claim = claim_domain_id(1 + zlib.crc32(str(out.resolve()).encode()) % 100)
         domain = claim.domain_id
 
-    from latent_campaign.graph import Graph
-    from latent_campaign.tasks import catch_up_recorder
     g = Graph(NAMESPACE, domain, out / 'logs')
     records: list[dict] = []
     motions: dict[int, np.ndarray] = {}
@@ -393,11 +326,9 @@ def main(argv=None) -> int:
                     [r['latency_s'][k] for r in done]))
         # The recorder may lag the last outcome by a moment: let it take every outcome of a
         # completed trial before the graph stops (as the campaign's jobs do).
-        catch_up_recorder(g, 'scene_outcome', len(done), timeout=30.0)
+        dg.flush_recorder(gc.SCENE_OUTCOME.name, len(done), timeout=30.0)
         if not summary['lost']:
-            for label in ('deactivate', 'cleanup'):
-                for n in reversed(MANAGED):
-                    dg.transition(n, label)
+            dg.lifecycle_down(MANAGED, say_transition)
     finally:
         g.close()
     if args.mode == 'kinematic' and not args.sample and not args.no_compare and records:

@@ -55,14 +55,14 @@ import time
 import numpy as np
 from rclpy.action import ActionServer, CancelResponse, GoalResponse
 from rclpy.callback_groups import ReentrantCallbackGroup
-from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import Image
 from trajectory_msgs.msg import JointTrajectory
 
 from latent_policy_common import contracts
 from latent_policy_common import conversions as cv
+from latent_policy_common import graph_contract as gc
 from latent_policy_common.managed import ManagedNode, run_managed_node
-from latent_policy_common.node_runtime import declare, live_parameters
+from latent_policy_common.node_runtime import declare, live_parameters, qos_profile
 from latent_policy_common.peers import (
     GeneratorPeer,
     PeerError,
@@ -72,7 +72,6 @@ from latent_policy_common.peers import (
 from latent_policy_msgs.action import PickObject
 from latent_policy_msgs.msg import SceneOutcome
 
-RELIABLE = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
 ENCODINGS = ('rgb8', 'bgr8')
 R = PickObject.Result
 PICK_TIMEOUT_RANGE = (0.001, 3600.0)   # s, parameter pick_timeout
@@ -160,16 +159,16 @@ class VisuomotorPolicyNode(ManagedNode):
         self.published: dict[bytes, tuple[int, int] | None] = {}
         self.cancelled: set[bytes] = set()
         sensors = ReentrantCallbackGroup()
-        self.traj_pub = self.create_publisher(JointTrajectory,
-                                              'right_arm_controller/joint_trajectory', RELIABLE)
-        self.create_subscription(Image, 'camera/image_raw', self.on_image, RELIABLE,
-                                 callback_group=sensors)
-        self.create_subscription(SceneOutcome, 'scene_outcome', self.on_outcome, RELIABLE,
-                                 callback_group=sensors)
-        self.simulator = SimulatorPeer(self, peer_timeout, calls=('reset_scene',))
-        self.generator = GeneratorPeer(self, peer_timeout, calls=('generate_trajectories',))
+        self.traj_pub = self.create_publisher(JointTrajectory, gc.CONTROLLER_TRAJECTORY.name,
+                                              qos_profile(gc.CONTROLLER_TRAJECTORY))
+        self.create_subscription(Image, gc.CAMERA_IMAGE.name, self.on_image,
+                                 qos_profile(gc.CAMERA_IMAGE), callback_group=sensors)
+        self.create_subscription(SceneOutcome, gc.SCENE_OUTCOME.name, self.on_outcome,
+                                 qos_profile(gc.SCENE_OUTCOME), callback_group=sensors)
+        self.simulator = SimulatorPeer(self, peer_timeout, calls=(gc.RESET_SCENE,))
+        self.generator = GeneratorPeer(self, peer_timeout, calls=(gc.GENERATE_TRAJECTORIES,))
         self.health.stale_reason = 'no camera image received yet'
-        ActionServer(self, PickObject, 'pick', self.execute,
+        ActionServer(self, PickObject, gc.PICK, self.execute,
                      goal_callback=lambda _g: GoalResponse.ACCEPT,
                      cancel_callback=self.on_cancel,
                      callback_group=ReentrantCallbackGroup())

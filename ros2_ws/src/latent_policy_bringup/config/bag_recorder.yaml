@@ -1,4 +1,4 @@
-# Parameters of the bag_recorder node (latent_campaign.recorder_node): every parameter it
+# Parameters of the bag_recorder node (latent_policy_commander.recorder_node): every parameter it
 # declares, with its default (key /**/bag_recorder: any namespace).  ro: read-only; live:
 # applied at run time.
 /**/bag_recorder:

@@ -114,7 +114,7 @@ NODES: dict[str, NodeSpec] = {n.name: n for n in (
     NodeSpec('evaluator', 'evaluator', 'evaluator'),
     NodeSpec('em_trainer', 'em_trainer', 'em_trainer'),
     NodeSpec('visuomotor_policy', 'latent_deploy', 'visuomotor_policy'),
-    NodeSpec('bag_recorder', 'latent_campaign', 'bag_recorder'),
+    NodeSpec('bag_recorder', 'latent_policy_commander', 'bag_recorder'),
 )}
 
 

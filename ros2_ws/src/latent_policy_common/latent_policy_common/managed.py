@@ -31,13 +31,11 @@ from typing import Callable
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
 from rclpy.node import Node
-from rclpy.qos import QoSProfile, ReliabilityPolicy
 
+from latent_policy_common import graph_contract as gc
 from latent_policy_common.health import Health
-from latent_policy_common.node_runtime import declare, run_node
+from latent_policy_common.node_runtime import declare, qos_profile, run_node
 
-DIAGNOSTICS_TOPIC = '/diagnostics'
-DIAGNOSTICS_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
 ACTIVE = 'active'
 
 
@@ -70,8 +68,8 @@ class ManagedNode(LifecycleNode):
                                    'hardware_id of the diagnostic status', read_only=True)
         rate = float(declare(self, 'diagnostics_rate', 1.0, 'Diagnostics rate (Hz)',
                              read_only=True))
-        self._diag_pub = Node.create_publisher(self, DiagnosticArray, DIAGNOSTICS_TOPIC,
-                                               DIAGNOSTICS_QOS)
+        self._diag_pub = Node.create_publisher(self, DiagnosticArray, gc.DIAGNOSTICS.name,
+                                               qos_profile(gc.DIAGNOSTICS))
         if rate > 0:
             Node.create_timer(self, 1.0 / rate, self.publish_diagnostics)
         self._managed_ready = True

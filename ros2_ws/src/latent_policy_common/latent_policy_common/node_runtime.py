@@ -42,9 +42,20 @@ from rcl_interfaces.msg import (
 import rclpy
 from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
 from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from latent_policy_common.dds import discovery_range
 from latent_policy_common.files import probe_writable
+from latent_policy_common.graph_contract import QoS, Topic
+
+
+def qos_profile(qos: QoS | Topic) -> QoSProfile:
+    """The rclpy profile of a contract QoS (or of a contract topic's QoS)."""
+    q = qos.qos if isinstance(qos, Topic) else qos
+    return QoSProfile(depth=q.depth, history=HistoryPolicy.KEEP_LAST,
+                      reliability=ReliabilityPolicy.RELIABLE,
+                      durability=(DurabilityPolicy.TRANSIENT_LOCAL if q.latched
+                                  else DurabilityPolicy.VOLATILE))
 
 
 class PeerUnavailableError(RuntimeError):
@@ -253,7 +264,7 @@ ORPHAN_GRACE_S = 15.0
 
 def _exit_when_orphaned(grace: float = ORPHAN_GRACE_S) -> None:
     """For a node started with a parent-death signal (the campaign's and the tests' node
-    processes, latent_campaign.processes): once the parent is gone, give the node ``grace``
+    processes, latent_policy_commander.processes): once the parent is gone, give the node ``grace``
     seconds to shut down on that SIGINT, then end the process.  A SIGINT that lands while a node
     is still starting up can leave it waiting forever on a thread that never finishes; this
     makes sure no orphan outlives its campaign."""

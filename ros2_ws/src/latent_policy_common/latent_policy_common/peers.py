@@ -22,6 +22,7 @@ import numpy as np
 
 from latent_policy_common import contracts
 from latent_policy_common import conversions as cv
+from latent_policy_common import graph_contract as gc
 from latent_policy_common.node_runtime import PeerUnavailableError, ServiceCaller
 from latent_policy_msgs.srv import (
     ExecuteTrajectories,
@@ -136,12 +137,12 @@ class GeneratorPeer(_Peer):
     """The trajectory_generator node: model selection and batched latent -> trajectory."""
 
     name = 'trajectory_generator'
-    SERVICES = {'select_model': SelectModel, 'generate_trajectories': GenerateTrajectories}
+    SERVICES = {gc.SELECT_MODEL: SelectModel, gc.GENERATE_TRAJECTORIES: GenerateTrajectories}
 
     def select(self, model_id: str, timeout: float | None = None):
         """Switch the served model; its latent_policy_msgs/ModelInfo (model_id, family,
         latent_dim N_alpha, prior)."""
-        return self._call('select_model', SelectModel.Request(model_id=model_id), timeout).info
+        return self._call(gc.SELECT_MODEL, SelectModel.Request(model_id=model_id), timeout).info
 
     def generate(self, latents: np.ndarray, model_id: str = '', chunk: int | None = None,
                  timeout: float | None = None) -> np.ndarray:
@@ -151,7 +152,7 @@ class GeneratorPeer(_Peer):
         out = []
         for part in _chunks(len(z), chunk):
             c = z[part]
-            resp = self._call('generate_trajectories', GenerateTrajectories.Request(
+            resp = self._call(gc.GENERATE_TRAJECTORIES, GenerateTrajectories.Request(
                 model_id=model_id, num_latents=c.shape[0], latent_dim=c.shape[1],
                 latents=cv.to_float32_list(c)), timeout)
             out.append(cv.trajectories_from_flat(resp.trajectories, resp.num_trajectories,
@@ -182,8 +183,8 @@ class SimulatorPeer(_Peer):
     """The yumi_sim node: seeded scene resets and batched trajectory execution."""
 
     name = 'yumi_sim'
-    SERVICES = {'reset_scenes': ResetScenes, 'reset_scene': ResetScene,
-                'execute_trajectories': ExecuteTrajectories}
+    SERVICES = {gc.RESET_SCENES: ResetScenes, gc.RESET_SCENE: ResetScene,
+                gc.EXECUTE_TRAJECTORIES: ExecuteTrajectories}
 
     def reset_scenes(self, seeds, render: bool, width: int = 0, height: int = 0,
                      timeout: float | None = None, chunk: int | None = None
@@ -196,7 +197,7 @@ class SimulatorPeer(_Peer):
         for part in _chunks(len(all_seeds), chunk):
             req = ResetScenes.Request(seeds=all_seeds[part], render=bool(render),
                                       image_width=int(width), image_height=int(height))
-            resp = self._call('reset_scenes', req, timeout)
+            resp = self._call(gc.RESET_SCENES, req, timeout)
             n = len(req.seeds)
             states.append(cv.from_float_field(resp.task_states, np.float64).reshape(
                 n, len(contracts.TASK_STATE_FIELDS)))
@@ -209,7 +210,7 @@ class SimulatorPeer(_Peer):
                     height: int = 0, timeout: float | None = None) -> SceneReset:
         """Reset the scene from ``seed`` (also publishing its camera image when
         ``publish_image``)."""
-        resp = self._call('reset_scene', ResetScene.Request(
+        resp = self._call(gc.RESET_SCENE, ResetScene.Request(
             seed=int(seed), publish_image=bool(publish_image), image_width=int(width),
             image_height=int(height)), timeout)
         return SceneReset(image=cv.msg_to_image(resp.image), stamp=resp.image.header.stamp,
@@ -230,7 +231,7 @@ class SimulatorPeer(_Peer):
                 num_steps=contracts.NUM_STEPS, trajectories=cv.to_float32_list(c))
             if z is not None:
                 req.task_states = cv.to_float64_list(z[part])
-            resp = self._call('execute_trajectories', req, timeout)
+            resp = self._call(gc.EXECUTE_TRAJECTORIES, req, timeout)
             end_states.append(cv.from_float_field(resp.end_states, np.float64).reshape(
                 len(c), contracts.END_STATE_DIM))
             rewards.append(cv.from_float_field(resp.rewards, np.float64))

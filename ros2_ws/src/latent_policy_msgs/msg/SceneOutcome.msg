@@ -4,8 +4,6 @@ uint8 STATUS_REJECTED=1        # the trajectory was malformed (see message); not
 uint8 STATUS_STOPPED=2         # stopped before its end (an empty trajectory, a reset): the
                                # outcome of the motion as far as it ran (steps_executed)
 uint8 STATUS_PREEMPTED=3       # replaced by a newer trajectory: as STATUS_STOPPED
-uint8 ITEM_CLIPPED=1           # item_status bit: a joint was clipped at its position limit
-uint8 ITEM_BELOW_TABLE=2       # item_status bit: the TCP went below the table top
 
 std_msgs/Header header
 builtin_interfaces/Time trajectory_stamp   # header.stamp of the JointTrajectory executed
@@ -16,6 +14,6 @@ float64[] end_state            # [6] x, y, z, roll, pitch, yaw of the right TCP 
                                # motion ended ([] when it never started)
 float64 reward                 # terminal reward in [0, 1] of that end state
 bool success
-uint8 item_status              # ITEM_* bits
+uint8 item_status              # ItemStatus bits (msg/ItemStatus.msg)
 geometry_msgs/Pose2D task_state  # the object's x, y, yaw during the execution
 uint8 steps_executed           # velocity steps the arm executed (79: the whole trajectory)

@@ -62,25 +62,24 @@ import time
 
 import numpy as np
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
-from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import CameraInfo, Image, JointState
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory
 
 from latent_policy_common import contracts
 from latent_policy_common import conversions as cv
+from latent_policy_common import graph_contract as gc
 from latent_policy_common.managed import ManagedNode, run_managed_node
-from latent_policy_common.node_runtime import declare, guarded, live_parameters
+from latent_policy_common.node_runtime import declare, guarded, live_parameters, qos_profile
 from latent_policy_msgs.msg import SceneOutcome
 from latent_policy_msgs.srv import ExecuteTrajectories, ResetScene, ResetScenes
 from yumi_sim_bridge import kinematics, task
 from yumi_sim_bridge.motion import COMPLETED, PREEMPTED, Motion, MotionPlayer
 from yumi_sim_bridge.simulator import CAMERA_EYE, CAMERA_TARGET, MODES, YumiSim
 
-IMAGE_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
-# Reliable with a deep queue: a motion is a burst of 80 states that a bag must hold completely.
-# A reliable publisher still serves best-effort (sensor-data) subscribers such as RViz.
-JOINT_QOS = QoSProfile(depth=200, reliability=ReliabilityPolicy.RELIABLE)
+# QoS of every stream: latent_policy_common.graph_contract (joint_states: reliable with a deep
+# queue for the 80-state burst of a motion; a reliable publisher still serves best-effort
+# (sensor-data) subscribers such as RViz).
 
 
 class YumiSimNode(ManagedNode):
@@ -117,21 +116,24 @@ class YumiSimNode(ManagedNode):
                              camera_target=target)
         self.sim = None  # built by load() (lifecycle configure)
         self.lock = threading.Lock()  # one pybullet client: one caller at a time
-        self.joint_pub = self.create_publisher(JointState, 'joint_states', JOINT_QOS)
-        self.image_pub = self.create_publisher(Image, 'camera/image_raw', IMAGE_QOS)
-        self.info_pub = self.create_publisher(CameraInfo, 'camera/camera_info', IMAGE_QOS)
+        self.joint_pub = self.create_publisher(JointState, gc.JOINT_STATES.name,
+                                               qos_profile(gc.JOINT_STATES))
+        self.image_pub = self.create_publisher(Image, gc.CAMERA_IMAGE.name,
+                                               qos_profile(gc.CAMERA_IMAGE))
+        self.info_pub = self.create_publisher(CameraInfo, gc.CAMERA_INFO.name,
+                                              qos_profile(gc.CAMERA_INFO))
         # Services run concurrently and take self.lock for pybullet; the controller topic's
         # messages are taken in order (their own group).
         self.player = MotionPlayer(self.publish_joint_state, self.on_motion_ended,
                                    contracts.HOME_POSE, realtime=self.motion_realtime)
         group = ReentrantCallbackGroup()
-        self.create_service(ResetScene, 'reset_scene', guarded(self, self.on_reset),
+        self.create_service(ResetScene, gc.RESET_SCENE, guarded(self, self.on_reset),
                             callback_group=group)
-        self.create_service(ResetScenes, 'reset_scenes', guarded(self, self.on_reset_scenes),
+        self.create_service(ResetScenes, gc.RESET_SCENES, guarded(self, self.on_reset_scenes),
                             callback_group=group)
-        self.create_service(Trigger, 'publish_camera', guarded(self, self.on_publish_camera),
+        self.create_service(Trigger, gc.PUBLISH_CAMERA, guarded(self, self.on_publish_camera),
                             callback_group=group)
-        self.create_service(ExecuteTrajectories, 'execute_trajectories',
+        self.create_service(ExecuteTrajectories, gc.EXECUTE_TRAJECTORIES,
                             guarded(self, self.on_execute),
                             callback_group=group)
         self.joint_timer = self.create_timer(1.0 / rate if rate > 0 else 1e9,
@@ -177,9 +179,11 @@ class YumiSimNode(ManagedNode):
         self.publish_camera_on_motion = bool(declare(
             self, 'publish_camera_on_motion', True,
             'Publish camera/image_raw before and after a controller trajectory'))
-        self.outcome_pub = self.create_publisher(SceneOutcome, 'scene_outcome', IMAGE_QOS)
-        self.create_subscription(JointTrajectory, 'right_arm_controller/joint_trajectory',
-                                 self.on_controller_trajectory, IMAGE_QOS, callback_group=group)
+        self.outcome_pub = self.create_publisher(SceneOutcome, gc.SCENE_OUTCOME.name,
+                                                 qos_profile(gc.SCENE_OUTCOME))
+        self.create_subscription(JointTrajectory, gc.CONTROLLER_TRAJECTORY.name,
+                                 self.on_controller_trajectory,
+                                 qos_profile(gc.CONTROLLER_TRAJECTORY), callback_group=group)
 
     def on_controller_trajectory(self, msg: JointTrajectory) -> None:
         """A controller trajectory: replaces the running motion at its start time; an empty

@@ -20,6 +20,7 @@ from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from std_srvs.srv import Trigger
 
+from latent_policy_common import graph_contract as gc
 from latent_policy_common.bags import SplitBagWriter, normalise_type
 from latent_policy_common.node_runtime import declare, live_parameters, run_node
 
@@ -53,7 +54,7 @@ class BagRecorder(Node):
         self.counts: dict[str, int] = {}
         self.create_timer(0.25, self.discover)
         self.split_timer = self.create_timer(float(split_s), self.flush)
-        self.create_service(Trigger, '~/flush', self.on_flush)
+        self.create_service(Trigger, gc.RECORDER_FLUSH, self.on_flush)
         live_parameters(self, {'split_seconds': (None, self.set_split_seconds)})
         self.get_logger().info(f'recording {sorted(self.wanted) or "all topics"} to '
                                f'{self.bag_path}')
@@ -88,8 +89,10 @@ class BagRecorder(Node):
         reliable = all(i.qos_profile.reliability == ReliabilityPolicy.RELIABLE for i in infos)
         latched = all(i.qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL
                       for i in infos)
+        known = gc.topic(topic)  # the contract's queue depth where it names the topic
         qos = QoSProfile(
-            history=HistoryPolicy.KEEP_LAST, depth=1000,
+            history=HistoryPolicy.KEEP_LAST,
+            depth=max(gc.RECORDER_DEPTH, known.qos.depth if known else 0),
             reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
             durability=(DurabilityPolicy.TRANSIENT_LOCAL if latched
                         else DurabilityPolicy.VOLATILE))

@@ -1,6 +1,6 @@
-"""The campaign's view of a running node graph: node processes started from their installed
-executables in one namespace and domain, and an rclpy client node with the action and service
-clients the campaign needs (spun by a background executor thread)."""
+"""A running node graph: node processes started from their installed executables in one
+namespace and domain, and an rclpy client node for the action and service clients of the
+:class:`~latent_policy_commander.commander.Commander` (spun by a background executor thread)."""
 from __future__ import annotations
 
 import logging
@@ -11,8 +11,8 @@ import subprocess
 import threading
 import time
 
-from latent_campaign.processes import STOP, NodeProcess, share_file
 from latent_policy_bringup.graphs import PACKAGE, GraphSpec, ros_value
+from latent_policy_commander.processes import STOP, NodeProcess, share_file
 from latent_policy_common.dds import discovery_range
 from latent_policy_common.node_runtime import RESEND_AFTER_S, call_service, run_goal
 
@@ -45,7 +45,7 @@ class Graph:
         # the variable at init).
         os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = self.env['ROS_AUTOMATIC_DISCOVERY_RANGE']
         rclpy.init(context=self.context, domain_id=domain_id)
-        self.node = rclpy.create_node('campaign', namespace=self.namespace,
+        self.node = rclpy.create_node('commander', namespace=self.namespace,
                                       context=self.context)
         self.executor = MultiThreadedExecutor(num_threads=2, context=self.context)
         self.executor.add_node(self.node)
@@ -94,7 +94,7 @@ class Graph:
                                    f'{p.output()[-2000:]}')
 
     def action_client(self, action_type, name: str):
-        """An action client of the campaign node that goals may be sent to from any thread
+        """An action client of the client node that goals may be sent to from any thread
         (see :func:`_thread_safe_action_client`)."""
         return _thread_safe_action_client()(self.node, action_type, name)
 

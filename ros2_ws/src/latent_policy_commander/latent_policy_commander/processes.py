@@ -3,7 +3,7 @@
 ``ros2 run`` executes ``<prefix>/lib/<pkg>/<exe>`` of the colcon install; this module runs the
 same file, with ``--ros-args`` for parameters and remappings.  Processes are stopped with SIGINT,
 then SIGKILL after a timeout; FastDDS shared-memory leftovers are cleaned after a hard kill.
-Used by the campaign and by the graph tests.
+Used by the commander's graphs (the campaign's jobs, deploy) and by the graph tests.
 
 Every process started here (nodes and CLI children: each in a process group of its own, with
 PR_SET_PDEATHSIG) is registered, so one SIGINT or SIGTERM to the campaign reaches all of them
@@ -28,7 +28,7 @@ def install_prefix() -> Path:
         return Path(env)
     here = Path(__file__).resolve()
     for parent in here.parents:
-        if parent.name == 'install' and (parent / 'latent_campaign').is_dir():
+        if parent.name == 'install' and (parent / 'latent_policy_commander').is_dir():
             return parent
     return here.parents[3] / 'install'
 

@@ -15,8 +15,8 @@ from __future__ import annotations
 import ast
 from pathlib import Path
 
-from latent_campaign.processes import executable_path, install_prefix
 from latent_policy_bringup.graphs import GRAPHS, NODES, PACKAGE, Arg
+from latent_policy_commander.processes import executable_path, install_prefix
 
 ROOT = Path(__file__).resolve().parents[2]
 PKG = ROOT / 'ros2_ws' / 'src' / PACKAGE

@@ -11,7 +11,7 @@ import shutil
 import pytest
 
 from latent_campaign import prediction as P
-from latent_campaign.profiles import settings_from_profile
+from latent_campaign.prediction import settings_from_profile
 
 ROOT = Path(__file__).resolve().parents[2]
 STUDY = ROOT / 'results' / 'study'

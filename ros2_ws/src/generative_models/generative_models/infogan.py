@@ -17,6 +17,13 @@ unit-variance Gaussian over alpha whose mean is the Q head's output.  One traini
 The generator may train with dropout after its hidden ReLUs (TrainConfig.generator_dropout;
 the authors' code uses 0.3); samples are drawn in eval mode, without it.
 
+Opt-in options (TrainConfig; each default is v1's step bit for bit, see
+docs/infogan_diagnosis.md for what each does to training): ``q_optimizer='generator'`` (the
+authors' split: D's step trains the shared body and the D head on the D loss alone, G's step
+trains the generator and the Q head on g_loss + i_loss), ``d_loss_sum`` (the authors' sum of
+D's two BCE terms), ``grad_clip`` (the authors' 100), ``instance_noise``, ``d_steps`` and
+``data_scaling='global'`` (MinMaxScaler.fit).
+
 Logged columns against the paper's Table 2 (G 2.23-2.81, I 0.10-10.32, M 0.54-0.78) and the
 authors' training code (petrapoklukar/InfoGAN, InfoGAN_yumi.py, in its history):
 
@@ -81,9 +88,21 @@ class MinMaxScaler:
         self.inverse_half_range = np.where(constant, 0.0, half)
 
     @classmethod
-    def fit(cls, trajectories: np.ndarray) -> MinMaxScaler:
+    def fit(cls, trajectories: np.ndarray, mode: str = 'element') -> MinMaxScaler:
+        """Bounds from the data set.  ``mode`` 'element' (v1): each element's own min/max.
+        'global': one min/max over every non-constant element, so the scaled space keeps the
+        raw space's geometry (distances divided by one factor, as precision/recall measures
+        them); constant elements (the padding) stay constant."""
         arr = contracts.check_trajectories(trajectories)
-        return cls(arr.min(axis=0), arr.max(axis=0))
+        lo, hi = arr.min(axis=0).astype(np.float64), arr.max(axis=0).astype(np.float64)
+        if mode == 'global':
+            varying = 0.5 * (hi - lo) >= _MIN_HALF_RANGE
+            if varying.any():
+                lo = np.where(varying, lo[varying].min(), lo)
+                hi = np.where(varying, hi[varying].max(), hi)
+        elif mode != 'element':
+            raise ValueError(f"scaler mode must be 'element' or 'global', got {mode!r}")
+        return cls(lo, hi)
 
     def transform(self, trajectories: np.ndarray) -> np.ndarray:
         arr = np.asarray(trajectories, dtype=np.float64)
@@ -128,29 +147,61 @@ def info_nll(alpha: torch.Tensor, q_mean: torch.Tensor) -> torch.Tensor:
     return 0.5 * (alpha - q_mean).pow(2).sum(dim=1).mean()
 
 
-def infogan_step(model: InfoGAN, real: torch.Tensor, info_lambda: float,
-                 opt_g: torch.optim.Optimizer, opt_d: torch.optim.Optimizer,
-                 noise: torch.Generator | None = None) -> dict[str, float]:
-    """One D step and one G step on a mini-batch of scaled trajectories (see module docstring)."""
-    n = real.shape[0]
-    alpha = torch.rand((n, model.latent_dim), generator=noise, device=real.device,
-                       dtype=real.dtype) * 2.0 - 1.0  # U(-1, 1), the InfoGAN prior
-    ones = torch.ones(n, device=real.device, dtype=real.dtype)
-    zeros = torch.zeros_like(ones)
-    fake = model.generator(alpha)
+def _clip(params: list[nn.Parameter], max_norm: float) -> None:
+    if max_norm > 0:
+        torch.nn.utils.clip_grad_norm_(params, max_norm)
 
-    opt_d.zero_grad(set_to_none=True)
-    d_real, _ = model.discriminator(real)
-    d_fake, q_mean = model.discriminator(fake.detach())
-    m_loss = 0.5 * (F.binary_cross_entropy(d_real, ones) + F.binary_cross_entropy(d_fake, zeros))
-    (m_loss + info_lambda * info_nll(alpha, q_mean)).backward()
-    opt_d.step()
+
+def infogan_step(model: InfoGAN, real: torch.Tensor | tuple[torch.Tensor, ...],
+                 info_lambda: float, opt_g: torch.optim.Optimizer,
+                 opt_d: torch.optim.Optimizer, noise: torch.Generator | None = None, *,
+                 q_optimizer: str = 'discriminator', d_loss_sum: bool = False,
+                 grad_clip: float = 0.0, instance_noise: float = 0.0) -> dict[str, float]:
+    """D step(s) and one G step on mini-batches of scaled trajectories (module docstring).
+
+    ``real``: one batch, or a tuple of batches for one D step each (TrainConfig.d_steps).
+    The keyword options are TrainConfig's (their defaults: study v1, bit for bit).
+    ``q_optimizer='generator'``: opt_d holds the shared body and the D head, opt_g the
+    generator and the Q head, and the D step minimises the D loss alone (the authors' code).
+    """
+    reals = real if isinstance(real, tuple) else (real,)
+    model_disc = model.discriminator
+    if instance_noise > 0:
+        def disc(x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+            return model_disc(x + instance_noise * torch.randn(
+                x.shape, generator=noise, device=x.device, dtype=x.dtype))
+    else:
+        disc = model_disc
+    shared_q = q_optimizer == 'discriminator'
+    for real in reals:
+        n = real.shape[0]
+        alpha = torch.rand((n, model.latent_dim), generator=noise, device=real.device,
+                           dtype=real.dtype) * 2.0 - 1.0  # U(-1, 1), the InfoGAN prior
+        ones = torch.ones(n, device=real.device, dtype=real.dtype)
+        zeros = torch.zeros_like(ones)
+        fake = model.generator(alpha)
+
+        opt_d.zero_grad(set_to_none=True)
+        d_real, _ = disc(real)
+        d_fake, q_mean = disc(fake.detach())
+        m_loss = F.binary_cross_entropy(d_real, ones) + F.binary_cross_entropy(d_fake, zeros)
+        if not d_loss_sum:
+            m_loss = 0.5 * m_loss
+        (m_loss + info_lambda * info_nll(alpha, q_mean) if shared_q else m_loss).backward()
+        if grad_clip > 0:
+            for part in ((model_disc.shared, model_disc.d_head)
+                         + ((model_disc.q_head,) if shared_q else ())):
+                _clip(list(part.parameters()), grad_clip)
+        opt_d.step()
 
     opt_g.zero_grad(set_to_none=True)
-    d_fake, q_mean = model.discriminator(fake)
+    d_fake, q_mean = disc(fake)
     g_loss = F.binary_cross_entropy(d_fake, ones)
     i_loss = info_lambda * info_nll(alpha, q_mean)
     (g_loss + i_loss).backward()
+    if grad_clip > 0:
+        for part in (model.generator,) + (() if shared_q else (model_disc.q_head,)):
+            _clip(list(part.parameters()), grad_clip)
     opt_g.step()
     return {'g_loss': g_loss.item(), 'i_loss': i_loss.item(), 'm_loss': m_loss.item(),
             'd_real': d_real.mean().item(), 'd_fake': d_fake.mean().item()}

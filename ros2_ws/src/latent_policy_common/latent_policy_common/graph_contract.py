@@ -113,9 +113,14 @@ def topic(name: str) -> Topic | None:
 
 # --- policy runs ----------------------------------------------------------------------------
 # TrainPolicy's em_config values (em_trainer.em.em_config_overrides): '' or 'tuned' is the
-# tuned EMConfig defaults, 'paper' eqs. (5)/(6) as written.
+# tuned EMConfig defaults, 'fast' a smaller pi_theta input and fewer M-step epochs, 'paper'
+# eqs. (5)/(6) as written.
 EM_CONFIG_TUNED = 'tuned'
+EM_CONFIG_FAST = 'fast'
 EM_CONFIG_PAPER = 'paper'
+EM_CONFIGS = (EM_CONFIG_TUNED, EM_CONFIG_FAST, EM_CONFIG_PAPER)
+# The configuration an empty em_config names (docs/performance.md, "EM iterations").
+EM_CONFIG_DEFAULT = EM_CONFIG_TUNED
 BASELINE_RUN = 'baseline'  # the run name of the trajectory-space baseline (it has no model)
 
 
@@ -123,7 +128,7 @@ def run_name(model_id: str, em_config: str = '') -> str:
     """The name of a policy run (its folder policies/<run name>/<seed>/ and the first part of
     its episodes' run_id): the model id ('baseline' for the baseline), and for an EM
     configuration other than the default '_<em_config>_em' ('VAE5_paper_em')."""
-    suffix = f'_{em_config}_em' if em_config not in ('', EM_CONFIG_TUNED) else ''
+    suffix = f'_{em_config}_em' if em_config not in ('', EM_CONFIG_DEFAULT) else ''
     return f'{model_id or BASELINE_RUN}{suffix}'
 
 

@@ -55,6 +55,7 @@ def test_every_topic_has_one_qos_and_a_unique_name():
     ('VAE5', '', 0, 'VAE5/0'),
     ('VAE5', 'tuned', 1, 'VAE5/1'),              # the default configuration has no suffix
     ('VAE5', 'paper', 0, 'VAE5_paper_em/0'),     # the faithful-EM comparison
+    ('GAN2', 'fast', 3, 'GAN2_fast_em/3'),       # emspeed's 'fast' configuration
     ('', '', 2, 'baseline/2'),                  # the trainer's baseline goal names no model
     ('baseline', '', 2, 'baseline/2'),          # the campaign's item of the same run
 ])

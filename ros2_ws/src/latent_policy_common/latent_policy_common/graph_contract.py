@@ -112,13 +112,12 @@ def topic(name: str) -> Topic | None:
 
 
 # --- policy runs ----------------------------------------------------------------------------
-# TrainPolicy's em_config values (em_trainer.em.em_config_overrides): '' or 'tuned' is the
-# tuned EMConfig defaults, 'fast' a smaller pi_theta input and fewer M-step epochs, 'paper'
-# eqs. (5)/(6) as written.
+# TrainPolicy's em_config values (all of them: em_trainer.em.EM_CONFIGS, em_config_overrides;
+# a baseline kind 'rbf<K>' is one too): '' or 'tuned' is the tuned EMConfig defaults, 'fast' a
+# smaller pi_theta input and fewer M-step epochs, 'paper' eqs. (5)/(6) as written.
 EM_CONFIG_TUNED = 'tuned'
 EM_CONFIG_FAST = 'fast'
 EM_CONFIG_PAPER = 'paper'
-EM_CONFIGS = (EM_CONFIG_TUNED, EM_CONFIG_FAST, EM_CONFIG_PAPER)
 # The configuration an empty em_config names (docs/performance.md, "EM iterations").
 EM_CONFIG_DEFAULT = EM_CONFIG_TUNED
 BASELINE_RUN = 'baseline'  # the run name of the trajectory-space baseline (it has no model)

@@ -9,7 +9,7 @@ import re
 import shutil
 import time
 
-from latent_campaign import processes
+from latent_policy_commander import processes
 
 # Re-exported for the tests and bench scripts.
 NodeProcess = processes.NodeProcess
@@ -155,10 +155,11 @@ def lifecycle_manager_clients(ros_client: RosClient, namespace: str):
     """(manage_nodes, is_active) clients of the manager in ``namespace``."""
     from std_srvs.srv import Trigger
 
+    from latent_policy_common import graph_contract as gc
     from latent_policy_msgs.srv import ManageLifecycleNodes
-    base = f'{namespace}/lifecycle_manager'
-    return (ros_client.node.create_client(ManageLifecycleNodes, f'{base}/manage_nodes'),
-            ros_client.node.create_client(Trigger, f'{base}/is_active'))
+    base = f'{namespace}/{gc.LIFECYCLE_MANAGER}'
+    return (ros_client.node.create_client(ManageLifecycleNodes, gc.private(base, gc.MANAGE_NODES)),
+            ros_client.node.create_client(Trigger, gc.private(base, gc.IS_ACTIVE)))
 
 
 def lifecycle_command(ros_client: RosClient, manage, command: int, timeout: float = 300.0):
@@ -171,9 +172,11 @@ def subscribe_diagnostics(ros_client: RosClient, into: list) -> None:
     """Every DiagnosticStatus on /diagnostics appended to ``into``."""
     from diagnostic_msgs.msg import DiagnosticArray
 
-    from latent_policy_common.managed import DIAGNOSTICS_QOS
-    ros_client.node.create_subscription(DiagnosticArray, '/diagnostics',
-                                        lambda m: into.extend(m.status), DIAGNOSTICS_QOS)
+    from latent_policy_common import graph_contract as gc
+    from latent_policy_common.node_runtime import qos_profile
+    ros_client.node.create_subscription(DiagnosticArray, gc.DIAGNOSTICS.name,
+                                        lambda m: into.extend(m.status),
+                                        qos_profile(gc.DIAGNOSTICS))
 
 
 _TRANSITION_LINE = re.compile(r'\[(\d+\.\d+)\] \[[^\]]*\]: (configure|activate|deactivate|'

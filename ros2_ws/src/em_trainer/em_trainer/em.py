@@ -57,6 +57,12 @@ from em_trainer.policies import (
     diag_gaussian_log_prob,
 )
 from latent_policy_common import contracts
+from latent_policy_common.graph_contract import (
+    EM_CONFIG_DEFAULT,
+    EM_CONFIG_FAST,
+    EM_CONFIG_PAPER,
+    EM_CONFIG_TUNED,
+)
 from latent_policy_common.seeding import rng_for, seed_words, torch_generator
 
 logger = logging.getLogger('em_trainer')
@@ -229,12 +235,9 @@ def m_step_updates(config: EMConfig) -> int:
     return config.m_epochs * -(-config.m_buffer_size // config.m_minibatch)
 
 
-# Named EM configurations (the TrainPolicy goal's ``em_config``, train_policy --em-config).
-EM_CONFIG_TUNED = 'tuned'
-EM_CONFIG_FAST = 'fast'
-EM_CONFIG_PAPER = 'paper'
-# The configuration an empty em_config names (docs/performance.md, "EM iterations").
-EM_CONFIG_DEFAULT = EM_CONFIG_TUNED
+# Named EM configurations (the TrainPolicy goal's ``em_config``, train_policy --em-config):
+# EM_CONFIG_TUNED, EM_CONFIG_FAST, EM_CONFIG_PAPER and EM_CONFIG_DEFAULT are named in
+# latent_policy_common.graph_contract (the run-name rule); the others below.
 # 'fast': pi_theta's input and M-step epochs (docs/performance.md, bench/bench_em_equivalence.py)
 FAST_IMAGE_SIZE = 32
 FAST_M_EPOCHS = 8

@@ -30,16 +30,16 @@ from pathlib import Path
 import subprocess
 import time
 
-from latent_campaign import schedule
-from latent_campaign.processes import (
+from latent_campaign.profiles import Profile
+from latent_policy_bringup.graphs import GRAPHS
+from latent_policy_commander.processes import (
     STOP,
     Interrupted,
     executable_path,
     start_child,
     stop_children,
 )
-from latent_campaign.profiles import Profile
-from latent_policy_bringup.graphs import GRAPHS
+from latent_policy_common import graph_contract as gc
 from latent_policy_common.files import read_json, write_json
 
 log = logging.getLogger(__name__)
@@ -274,12 +274,12 @@ def job_graph(ctx: JobContext, job: str, stop: JobStop, graph: str):
     bags/<job>_<k>, started with the nodes: :func:`recording`) on a domain id of its own,
     namespace /<campaign>/<job>; node logs in logs/<job>/.  The managed nodes start with
     ``autostart`` false: the graph's ``lifecycle_manager`` configures, then activates, them in
-    the graph's order before the :class:`CampaignTasks` is yielded (a refused transition is a
-    JobError naming the node), and shuts them down in reverse order when the job's body ends
-    normally.  Stopped (SIGINT, SIGKILL after the grace period) when the job ends, however it
-    ends."""
-    from latent_campaign.graph import Graph
-    from latent_campaign.tasks import CampaignTasks, GoalFailed
+    the graph's order before its :class:`~latent_policy_commander.commander.Commander` is
+    yielded (a refused transition is a JobError naming the node), and shuts them down in
+    reverse order when the job's body ends normally.  Stopped (SIGINT, SIGKILL after the grace
+    period) when the job ends, however it ends."""
+    from latent_policy_commander.commander import Commander, GoalFailed
+    from latent_policy_commander.graph import Graph
     p, spec = ctx.profile, GRAPHS[graph]
     bag = new_bag(ctx.root, job)
     values = {'execution_mode': p.simulator.execution_mode, 'seed': p.seed, 'device': ctx.device,
@@ -292,7 +292,7 @@ def job_graph(ctx: JobContext, job: str, stop: JobStop, graph: str):
         t0 = time.monotonic()
         try:
             g.add_graph(spec, values)
-            tasks = CampaignTasks(g, grace=stop.grace)
+            tasks = Commander(g, grace=stop.grace)
             tasks.recorder_started(bag, spec.node('bag_recorder').parameters['topics'])
             try:
                 tasks.lifecycle_up()
@@ -326,7 +326,7 @@ def recording(ctx: JobContext, tasks, job: str) -> Path:
 
 @_interruptible
 def evaluation_job(ctx: JobContext, model_id: str, _model=None) -> dict:
-    from latent_campaign.tasks import EVALUATE, GoalFailed
+    from latent_policy_commander.commander import EVALUATE, GoalFailed
     stop = JobStop(ctx)
     if (ctx.root / 'metrics' / f'{model_id}.json').is_file():
         return {'model_id': model_id}
@@ -346,7 +346,8 @@ def evaluation_job(ctx: JobContext, model_id: str, _model=None) -> dict:
         # The recorder lags the evaluator on the large sample records (precision/recall's
         # generated set is one message of MBs): stop it once it holds the metrics and every
         # record (a bag that lost one could not be replayed).
-        tasks.stop_recording({'metrics': 1, 'evaluation_samples': res['samples_published']})
+        tasks.stop_recording({gc.METRICS.name: 1,
+                             gc.EVALUATION_SAMPLES.name: res['samples_published']})
     return {'model_id': model_id, 'bag': bag.name, 'seconds': time.monotonic() - t0}
 
 
@@ -357,10 +358,10 @@ def policy_job(ctx: JobContext, stage: str, model_id: str, method: str, seed: in
     run's best episode (for the stage's showcase)."""
     import threading
 
-    from latent_campaign.tasks import TRAIN_POLICY, GoalFailed
+    from latent_policy_commander.commander import TRAIN_POLICY, GoalFailed
     p, stop = ctx.profile, JobStop(ctx)
-    run_name = schedule.run_name(model_id, em_config)
-    key = f'{run_name}/{seed}'
+    run_name = gc.run_name(model_id, em_config)
+    key = gc.run_id(model_id, em_config, seed)
     out = ctx.root / 'policies' / run_name / str(seed)
     if (out / 'run.json').is_file():
         return {'key': key, 'run': read_json(out / 'run.json'), 'best': {}}
@@ -386,12 +387,12 @@ def policy_job(ctx: JobContext, stage: str, model_id: str, method: str, seed: in
         except GoalFailed as e:
             raise JobError(f'policy training {key} failed: {e.message}') from e
         run = {'model_id': model_id, 'method': method, 'seed': seed,
-               'em_config': em_config or 'tuned',
+               'em_config': em_config or gc.EM_CONFIG_TUNED,
                **{k: res[k] for k in ('max_average_reward', 'mean_rewards', 'success_rates',
                                       'episodes', 'episodes_to_target')},
                'reward_target': p.em.reward_target}
         write_json(out / 'run.json', run)
-        tasks.stop_recording({'episodes': res['episodes_seen']})
+        tasks.stop_recording({gc.EPISODES.name: res['episodes_seen']})
     with lock:
         return {'key': key, 'run': run, 'best': dict(best), 'bag': bag.name}
 
@@ -401,7 +402,7 @@ def showcase_job(ctx: JobContext, stage: str, best: dict) -> dict:
     """The stage's best episode as a robot would show it, into bags/<stage>_showcase_<k>: the
     scene's camera image (640 x 480), then its trajectory as a motion (a joint state per
     0.1 s)."""
-    from latent_campaign.tasks import SHOWCASE, GoalFailed
+    from latent_policy_commander.commander import SHOWCASE, GoalFailed
     if 'trajectory' not in best:
         return {}
     stop = JobStop(ctx)

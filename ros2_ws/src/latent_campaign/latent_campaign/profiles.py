@@ -26,6 +26,7 @@ from typing import Any, Iterable, Mapping, Union
 
 import yaml
 
+from evaluator.ros_conversions import GOAL_SETTINGS
 from evaluator.settings import EvaluationSettings
 from generative_models import grid
 
@@ -187,18 +188,9 @@ class SimulatorConfig:
     """yumi_sim's execution_mode parameter."""
 
 
-# EvaluationSettings field -> EvaluateModel goal field (latent_policy_msgs/action/
-# EvaluateModel.action): the settings the campaign's evaluate goal carries
-# (latent_campaign.tasks builds the goal from this table; 0 / empty there is the default).
-EVALUATE_GOAL_FIELDS = (('seed', 'seed'), ('measures', 'measures'), ('mmd_gamma', 'gamma'),
-                        ('interventions', 'num_interventions'),
-                        ('samples_per_intervention', 'samples_per_intervention'),
-                        ('resamples', 'resamples'), ('permutations', 'permutations'),
-                        ('significance', 'eta'), ('intervention_range', 'intervention_range'),
-                        ('l3_anchors', 'l3_anchors'), ('l3_points', 'l3_points'),
-                        ('l3_train', 'l3_train'), ('l3_epsilon', 'l3_epsilon'),
-                        ('pr_samples', 'pr_samples'), ('pr_k', 'pr_k'))
-_CARRIED = frozenset(s for s, _ in EVALUATE_GOAL_FIELDS)
+# The EvaluationSettings fields the campaign's EvaluateModel goal carries (each under its own
+# name: evaluator.ros_conversions.settings_to_goal; 0 / empty there is the default).
+_CARRIED = ('seed', 'measures', *GOAL_SETTINGS)
 
 
 @dataclass(frozen=True)
@@ -231,7 +223,7 @@ class Profile:
             raise ValueError(
                 f"evaluation.{fixed[0]}: the campaign's EvaluateModel goal does not carry it, "
                 f'so it must keep its default {getattr(default, fixed[0])!r} (the goal carries '
-                f'{", ".join(s for s, _ in EVALUATE_GOAL_FIELDS if s != "seed")})')
+                f'{", ".join(s for s in _CARRIED if s != "seed")})')
 
     def to_dict(self) -> dict[str, Any]:
         """The resolved configuration as plain data (lists, no tuples; JSON and YAML safe);
@@ -356,7 +348,7 @@ def _build(cls, data: Any, where: str):
 # --- files, names and overrides ------------------------------------------------------------
 def profiles_dir() -> Path:
     """The shipped profiles: the installed share folder, else this source tree's."""
-    from latent_campaign.processes import install_prefix
+    from latent_policy_commander.processes import install_prefix
     installed = install_prefix() / 'latent_campaign' / 'share' / 'latent_campaign' / 'config' \
         / 'profiles'
     if installed.is_dir():

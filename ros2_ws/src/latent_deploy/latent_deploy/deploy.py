@@ -32,19 +32,19 @@ import json
 import os
 from pathlib import Path
 import sys
-import threading
 import time
 import zlib
 
 import numpy as np
 
 from latent_policy_bringup.graphs import GRAPHS
+from latent_policy_commander.commander import LIFECYCLE, PICK, Commander, GoalFailed
+from latent_policy_commander.graph import Graph
+from latent_policy_common import graph_contract as gc
 from latent_policy_common.files import write_json
 
 GRAPH = GRAPHS['deploy']  # the deployed graph's nodes and parameters (latent_policy_bringup)
 NAMESPACE = GRAPH.namespace
-# The managed nodes (autostart false), in start-up order: its lifecycle_manager's node_names.
-MANAGED = GRAPH.managed
 BAG_TOPICS = tuple(GRAPH.node('bag_recorder').parameters['topics'])
 STATUS_NAMES = {0: 'OK', 1: 'INVALID_GOAL', 2: 'NOT_ACTIVE', 3: 'BUSY', 4: 'BAD_IMAGE',
                 5: 'PEER_UNAVAILABLE', 6: 'TIMEOUT', 7: 'CANCELLED', 8: 'INTERNAL_ERROR',
@@ -54,79 +54,6 @@ STATUS_NO_RESULT = -1  # the policy node gave no result at all (it died or hung)
 
 def say(msg: str) -> None:
     print(f'[deploy] {msg}', flush=True)
-
-
-class DeployedGraph:
-    """The deployed graph as tasks (nav2's BasicNavigator style): lifecycle transitions and
-    picks; callers never build goals or touch rclpy."""
-
-    def __init__(self, graph):
-        from rclpy.qos import QoSProfile, ReliabilityPolicy
-        from sensor_msgs.msg import JointState
-
-        from latent_policy_lifecycle.manager_client import LifecycleManagerClient
-        from latent_policy_msgs.action import PickObject
-        self.g, self.PickObject = graph, PickObject
-        node = graph.node
-        self.lifecycle = LifecycleManagerClient(node)
-        self.pick_client = graph.action_client(PickObject, 'pick')  # rclpy#1123-safe
-        self.lock = threading.Lock()
-        self.motion: list[np.ndarray] = []
-        node.create_subscription(JointState, 'joint_states', self._on_joint_state,
-                                 QoSProfile(depth=500, reliability=ReliabilityPolicy.RELIABLE))
-
-    def _on_joint_state(self, msg) -> None:
-        if len(msg.velocity):  # a motion step (the idle timer publishes positions only)
-            with self.lock:
-                self.motion.append(np.array(msg.position))
-
-    def take_motion(self) -> np.ndarray:
-        with self.lock:
-            out, self.motion = self.motion, []
-        return np.array(out)
-
-    def wait_ready(self, timeout: float = 90.0) -> None:
-        self.lifecycle.wait_for_manager(timeout, poll=self.g.check_alive)
-        self.g.wait_for_action(self.pick_client, timeout)
-
-    def _lifecycle(self, command) -> None:
-        """One command to the graph's lifecycle_manager; each transition it made is said; a
-        refusal raises naming the node and its log."""
-        from latent_policy_lifecycle.manager_client import LifecycleError
-        try:
-            out = command(poll=self.g.check_alive)
-        except LifecycleError as e:
-            for line in e.outcome.transitions:
-                say(line)
-            node = e.outcome.failed_node
-            raise RuntimeError(f'{e} (see {self.g.log_dir / (node + ".log")})') from e
-        for line in out.transitions:
-            say(line)
-
-    def startup(self) -> None:
-        """Configure, then activate, the managed nodes in MANAGED order (the manager's
-        STARTUP)."""
-        self._lifecycle(self.lifecycle.startup)
-
-    def shutdown(self) -> None:
-        """Deactivate, clean up and shut down the managed nodes in reverse order."""
-        self._lifecycle(self.lifecycle.shutdown)
-
-    def pick(self, seed: int, sample: bool, sample_seed: int, timeout: float):
-        """One pick after resetting the scene of ``seed``: the PickObject result, or None when
-        the policy node gave none within ``timeout`` + 15 s."""
-        goal = self.PickObject.Goal(source=self.PickObject.Goal.SOURCE_RESET_SCENE,
-                                    seed=int(seed), sample=sample, sample_seed=int(sample_seed),
-                                    timeout=float(timeout))
-        from latent_policy_common.node_runtime import (
-            GoalRejectedError,
-            PeerUnavailableError,
-            run_goal,
-        )
-        try:  # a goal or result response lost to discovery is recovered (run_goal)
-            return run_goal(self.pick_client, goal, timeout + 15.0, accept_timeout=30.0)
-        except (GoalRejectedError, PeerUnavailableError, TimeoutError):
-            return None
 
 
 def trial_record(index: int, seed: int, res, no_result_reason: str) -> dict:
@@ -258,26 +185,39 @@ def prepare_bundle(args):
     return out, bundle_dir, PolicyBundle(bundle_dir)
 
 
-def bring_up(g, args, bundle, bundle_dir: Path, out: Path, timeout: float) -> DeployedGraph:
+def bring_up(g, args, bundle, bundle_dir: Path, out: Path, timeout: float) -> Commander:
     """The robot-like graph in ``g`` (GRAPHS['deploy']): simulator, generator and policy as
     managed nodes (configured and activated here through the graph's lifecycle_manager) and the
-    bag recorder, subscribed to every topic."""
-    from latent_campaign.tasks import wait_for_recorder
+    bag recorder, subscribed to every topic; its commander."""
+    cmd = Commander(g)
+    bag = (out / 'bag').resolve()
     g.add_graph(GRAPH, {'execution_mode': args.mode, 'motion_realtime': args.realtime,
                         'models_dir': str(bundle.models_dir.resolve()),
                         'model': bundle.model_id, 'bundle': str(bundle_dir.resolve()),
-                        'pick_timeout': timeout, 'bag_path': str((out / 'bag').resolve())})
+                        'pick_timeout': timeout, 'bag_path': str(bag)})
+    cmd.recorder_started(bag, BAG_TOPICS)
     write_json(out / 'graph.json', {'domain_id': g.domain_id, 'namespace': NAMESPACE,
                                     'nodes': {n: p.pid for n, p in g.procs.items()}})
     say(f'graph: {", ".join(g.procs)} (ROS_DOMAIN_ID {g.domain_id}, namespace {NAMESPACE})')
-    dg = DeployedGraph(g)
-    dg.wait_ready()
-    dg.startup()
-    wait_for_recorder(g, BAG_TOPICS)
-    return dg
+    cmd.watch_motion()
+    cmd.wait_until_ready(LIFECYCLE, 90.0)
+    cmd.wait_until_ready(PICK, 90.0)
+    lifecycle(cmd, cmd.lifecycle_up, timeout=600.0)
+    cmd.wait_for_recorder()
+    return cmd
 
 
-def run_trials(dg: DeployedGraph, g, seeds, args, timeout: float, out: Path):
+def lifecycle(cmd: Commander, command, timeout: float) -> None:
+    """``command`` (the commander's lifecycle_up or lifecycle_down: through the graph's
+    lifecycle_manager), each transition made said; a refusal raises naming the node and its
+    log."""
+    try:
+        command(timeout=timeout, on_transition=say)
+    except GoalFailed as e:
+        raise RuntimeError(f'{e.message} (see {cmd.graph.log_dir / (e.node + ".log")})') from e
+
+
+def run_trials(dg: Commander, g, seeds, args, timeout: float, out: Path):
     """One pick goal per held-out scene seed, each trial's record written as it ends; stops
     early when a node died.  Returns (records, motions of the video trials, seconds)."""
     records: list[dict] = []
@@ -373,8 +313,6 @@ def main(argv=None) -> int:
         claim = claim_domain_id(1 + zlib.crc32(str(out.resolve()).encode()) % 100)
         domain = claim.domain_id
 
-    from latent_campaign.graph import Graph
-    from latent_campaign.tasks import catch_up_recorder
     g = Graph(NAMESPACE, domain, out / 'logs')
     records: list[dict] = []
     motions: dict[int, np.ndarray] = {}
@@ -394,9 +332,9 @@ def main(argv=None) -> int:
                     [r['latency_s'][k] for r in done]))
         # The recorder may lag the last outcome by a moment: let it take every outcome of a
         # completed trial before the graph stops (as the campaign's jobs do).
-        catch_up_recorder(g, 'scene_outcome', len(done), timeout=30.0)
+        dg.flush_recorder(gc.SCENE_OUTCOME.name, len(done), timeout=30.0)
         if not summary['lost']:
-            dg.shutdown()
+            lifecycle(dg, dg.lifecycle_down, timeout=120.0)
     finally:
         g.close()
     if args.mode == 'kinematic' and not args.sample and not args.no_compare and records:

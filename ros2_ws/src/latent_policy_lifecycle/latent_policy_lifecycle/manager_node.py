@@ -44,12 +44,13 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from std_srvs.srv import Trigger
 
-from latent_policy_common.managed import DIAGNOSTICS_QOS, DIAGNOSTICS_TOPIC
+from latent_policy_common import graph_contract as gc
 from latent_policy_common.node_runtime import (
     RESEND_AFTER_S,
     PeerUnavailableError,
     call_service,
     declare,
+    qos_profile,
     run_node,
 )
 from latent_policy_lifecycle import lifecycle as lc
@@ -63,7 +64,7 @@ REASON_WAIT_S = 2.0  # how long a refusal waits for the node's next diagnostic s
 class LifecycleManagerNode(Node):
 
     def __init__(self):
-        super().__init__('lifecycle_manager')
+        super().__init__(lc.MANAGER)
         self.declare_parameter('node_names', Parameter.Type.STRING_ARRAY, ParameterDescriptor(
             description='Managed nodes in start-up order (relative to this namespace)',
             read_only=True))
@@ -92,10 +93,10 @@ class LifecycleManagerNode(Node):
         self.full_names = {n: n if n.startswith('/') else f'{ns}/{n}' for n in self.node_names}
         self._by_full = {f: n for n, f in self.full_names.items()}
         group = ReentrantCallbackGroup()
-        self.change_clients = {n: self.create_client(ChangeState, f'{f}/change_state',
+        self.change_clients = {n: self.create_client(ChangeState, gc.change_state(f),
                                                      callback_group=group)
                                for n, f in self.full_names.items()}
-        self.state_clients = {n: self.create_client(GetState, f'{f}/get_state',
+        self.state_clients = {n: self.create_client(GetState, gc.get_state(f),
                                                     callback_group=group)
                               for n, f in self.full_names.items()}
         self.reached: set[str] = set()
@@ -105,13 +106,13 @@ class LifecycleManagerNode(Node):
                                     n, since, REASON_WAIT_S),
                                 log=self._log_outcome)
         self._missing: set[str] = set()
-        self.diag_pub = self.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC,
-                                              DIAGNOSTICS_QOS)
-        self.create_subscription(DiagnosticArray, DIAGNOSTICS_TOPIC, self.on_diagnostics,
-                                 DIAGNOSTICS_QOS, callback_group=group)
-        self.create_service(ManageLifecycleNodes, '~/manage_nodes', self.on_manage,
+        diagnostics = qos_profile(gc.DIAGNOSTICS)
+        self.diag_pub = self.create_publisher(DiagnosticArray, gc.DIAGNOSTICS.name, diagnostics)
+        self.create_subscription(DiagnosticArray, gc.DIAGNOSTICS.name, self.on_diagnostics,
+                                 diagnostics, callback_group=group)
+        self.create_service(ManageLifecycleNodes, gc.MANAGE_NODES, self.on_manage,
                             callback_group=group)
-        self.create_service(Trigger, '~/is_active', self.on_is_active, callback_group=group)
+        self.create_service(Trigger, gc.IS_ACTIVE, self.on_is_active, callback_group=group)
         if rate > 0:
             self.create_timer(1.0 / rate, self.publish_diagnostics, callback_group=group)
         self.get_logger().info(f'managing {", ".join(self.node_names)} (autostart '

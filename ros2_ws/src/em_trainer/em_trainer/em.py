@@ -132,6 +132,13 @@ class EMConfig:
     """M-step minibatch size."""
     m_lr: float = 3e-3
     """Adam learning rate of pi_theta."""
+    m_holdout: float = 0.0
+    """Early stopping of the M-step (issue 24; 0: off, the tuned path): this fraction of the
+    M-step buffer, drawn anew each round, is held out of the minibatches, and the round stops
+    once the held-out eq. (6) loss has not improved for ``m_patience`` epochs (at most
+    m_epochs), keeping the weights of its best epoch."""
+    m_patience: int = 1
+    """Epochs without a held-out improvement before an early-stopped M-step round ends."""
     m_buffer_size: int = TUNED_M_BUFFER_SIZE
     """(image, z) pairs of the most recent iterations used by the M-step (eq. (6) needs no
     actions or rewards); batch_size gives the paper's current-batch-only M-step
@@ -188,6 +195,10 @@ class EMConfig:
             raise ValueError(f'kl_coef must be >= 0; got {self.kl_coef}')
         if self.image_size < 0 or 0 < self.image_size < 16:
             raise ValueError(f'image_size must be 0 or >= 16; got {self.image_size}')
+        if not 0.0 <= self.m_holdout < 1.0:
+            raise ValueError(f'm_holdout must be in [0, 1); got {self.m_holdout}')
+        if self.m_patience < 1:
+            raise ValueError(f'm_patience must be >= 1; got {self.m_patience}')
         if self.m_buffer_size < self.batch_size:
             raise ValueError('m_buffer_size must be >= batch_size')
 
@@ -476,18 +487,64 @@ def m_step(pi: ImagePolicy, optimizer: torch.optim.Optimizer, images: torch.Tens
     """
     n = images.shape[0]
     scaled = pi.scale(images)
+    if config.m_holdout > 0.0 and n >= 2:
+        return _m_step_early_stopped(pi, optimizer, scaled, q_mean, q_log_std, config, generator)
     total, count = 0.0, 0
     for _ in range(config.m_epochs):
         total, count = 0.0, 0
         for idx in _minibatches(n, config.m_minibatch, generator):
-            pm, ps = pi.forward_scaled(scaled[idx])
-            loss = m_step_loss(q_mean[idx], q_log_std[idx], pm, ps)
-            optimizer.zero_grad()
-            loss.backward()
-            optimizer.step()
-            total += float(loss.detach()) * len(idx)
-            count += len(idx)
-    return {'m_loss': total / max(count, 1)}
+            total, count = _m_minibatch(pi, optimizer, scaled[idx], q_mean[idx],
+                                        q_log_std[idx], total, count)
+    return {'m_loss': total / max(count, 1), 'm_epochs_done': config.m_epochs}
+
+
+def _m_minibatch(pi: ImagePolicy, optimizer: torch.optim.Optimizer, scaled: torch.Tensor,
+                 q_mean: torch.Tensor, q_log_std: torch.Tensor, total: float, count: int
+                 ) -> tuple[float, int]:
+    """One Adam step on eq. (6); the running (loss sum, count) of the epoch."""
+    pm, ps = pi.forward_scaled(scaled)
+    loss = m_step_loss(q_mean, q_log_std, pm, ps)
+    optimizer.zero_grad()
+    loss.backward()
+    optimizer.step()
+    return total + float(loss.detach()) * scaled.shape[0], count + scaled.shape[0]
+
+
+def _m_step_early_stopped(pi: ImagePolicy, optimizer: torch.optim.Optimizer,
+                          scaled: torch.Tensor, q_mean: torch.Tensor, q_log_std: torch.Tensor,
+                          config: EMConfig, generator: torch.Generator) -> dict[str, float]:
+    """The M-step with early stopping on a held-out part of the buffer (EMConfig.m_holdout)."""
+    n = scaled.shape[0]
+    perm = torch.randperm(n, generator=generator)
+    n_val = min(n - 1, max(1, round(n * config.m_holdout)))
+    val, fit = perm[:n_val], perm[n_val:]
+
+    def held_out() -> float:
+        with torch.no_grad():
+            pm, ps = pi.forward_scaled(scaled[val])
+            return float(m_step_loss(q_mean[val], q_log_std[val], pm, ps))
+
+    def weights() -> dict[str, torch.Tensor]:
+        return {k: v.detach().clone() for k, v in pi.state_dict().items()}
+
+    best, best_state, since, done = held_out(), weights(), 0, 0
+    total, count = 0.0, 0
+    for _ in range(config.m_epochs):
+        total, count = 0.0, 0
+        for j in _minibatches(fit.shape[0], config.m_minibatch, generator):
+            idx = fit[j]
+            total, count = _m_minibatch(pi, optimizer, scaled[idx], q_mean[idx],
+                                        q_log_std[idx], total, count)
+        done += 1
+        loss = held_out()
+        if loss < best:
+            best, best_state, since = loss, weights(), 0
+        else:
+            since += 1
+            if since >= config.m_patience:
+                break
+    pi.load_state_dict(best_state)  # the best epoch's, or the start's when none improved
+    return {'m_loss': total / max(count, 1), 'm_epochs_done': done, 'm_holdout_loss': best}
 
 
 def value_update(value: ValueFunction, optimizer: torch.optim.Optimizer, z: torch.Tensor,

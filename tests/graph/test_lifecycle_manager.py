@@ -30,7 +30,7 @@ MANAGER_STATUS = f'{NS}/lifecycle_manager: lifecycle manager'
 def test_a_campaign_job_graph_comes_up_and_goes_down_through_the_manager(tmp_path):
     from latent_campaign import jobs
     from latent_campaign.profiles import PROFILES
-    from latent_campaign.tasks import EVALUATE
+    from latent_policy_commander.commander import EVALUATE
     ctx = jobs.JobContext(folder=str(tmp_path), profile=PROFILES['tiny'], device='cpu',
                           name='lmcampaign', domain_base=1 + (os.getpid() * 7 + 50) % 100,
                           run_token='lifecycle')

@@ -15,7 +15,6 @@ import yaml
 from evaluator.settings import EvaluationSettings
 from latent_campaign import campaign
 from latent_campaign.manifest import CONFIG_FILE, Manifest
-from latent_campaign.processes import executable_path
 from latent_campaign.profiles import (
     PROFILES,
     STUDY,
@@ -27,6 +26,7 @@ from latent_campaign.profiles import (
     profile_from_manifest,
     updated,
 )
+from latent_policy_commander.processes import executable_path
 
 ROOT = Path(__file__).resolve().parents[2]
 ALL18 = [f'{f}{i}' for f in ('VAE', 'GAN') for i in range(1, 10)]

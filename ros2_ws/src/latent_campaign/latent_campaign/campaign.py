@@ -64,7 +64,6 @@ import zlib
 from latent_campaign import schedule
 from latent_campaign.jobs import JobContext
 from latent_campaign.manifest import CONFIG_FILE, DONE, RUNNING, Manifest
-from latent_campaign.processes import STOP, Interrupted
 from latent_campaign.profiles import PROFILES, ConfigError, Profile, load_profile, profile_names
 from latent_campaign.progress import (
     Board,
@@ -79,6 +78,7 @@ from latent_campaign.progress import (
     this_machine,
 )
 from latent_campaign.stages import STAGES
+from latent_policy_commander.processes import STOP, Interrupted
 from latent_policy_common.dds import discovery_range
 from latent_policy_common.files import write_json
 
@@ -147,7 +147,7 @@ class Campaign:
     def policy_dir(self, run_name: str, seed: int) -> Path:
         """policies/<run_name>/<seed>/: run_name is the model id, 'baseline', or with a named
         EM configuration '<model id>_<em_config>_em' ('VAE1_paper_em', 'baseline_rbf8_em':
-        schedule.run_name, the trainer's run id)."""
+        graph_contract.run_name, the trainer's run id)."""
         return self.folder / 'policies' / run_name / str(seed)
 
     # --- the executor ------------------------------------------------------------------------

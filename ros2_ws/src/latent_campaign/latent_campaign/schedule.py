@@ -40,6 +40,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Callable, NamedTuple
 
+from latent_policy_common import graph_contract as gc
+
 STAGE_ORDER = ('dataset', 'models', 'evaluation', 'policies', 'baseline', 'faithful_em',
                'analysis', 'report')
 JOB_STAGES = STAGE_ORDER[:6]
@@ -82,18 +84,13 @@ class PolicyRun(NamedTuple):
 
     @property
     def run_name(self) -> str:
-        return run_name(self.model_id, self.em_config)
+        """policies/<run name>/ (graph_contract.run_name, the em_trainer node's run id:
+        'VAE1_paper_em', 'baseline_rbf8_em')."""
+        return gc.run_name(self.model_id, self.em_config)
 
     @property
     def item(self) -> str:
-        return f'{self.run_name}/{self.seed}'
-
-
-def run_name(model_id: str, em_config: str = '') -> str:
-    """policies/<run name>/: the model id ('baseline'), '_<em_config>_em' appended for a
-    non-default EM configuration (the em_trainer node's run id: 'VAE1_paper_em',
-    'baseline_rbf8_em')."""
-    return model_id + (f'_{em_config}_em' if em_config not in ('', 'tuned') else '')
+        return gc.run_id(self.model_id, self.em_config, self.seed)
 
 
 def baseline_em_config(kind: str) -> str:

@@ -9,6 +9,7 @@ from typing import Any
 
 import numpy as np
 
+from latent_policy_common import graph_contract as gc
 from latent_policy_common.files import atomic_write, read_json
 
 MEASURES = ('dip', 'dir', 'l3_mse', 'precision', 'recall')
@@ -120,9 +121,9 @@ def labels(runs: list[dict], target: float, budgets: tuple[int, ...] = ()) -> di
             'levelled_off': flat['levelled_off']}
 
 
-def model_rows(folder: Path, profile, run_suffix: str = '') -> list[dict[str, Any]]:
+def model_rows(folder: Path, profile, em_config: str = '') -> list[dict[str, Any]]:
     """One row per model: training parameters and losses (Tables 1-2), the five measures, and
-    the labels of its policy runs policies/<model id><run_suffix>/."""
+    the labels of its policy runs with ``em_config`` (policies/<graph_contract.run_name>/)."""
     rows = []
     for model_id in profile.models.ids:
         spec = read_json(folder / 'models' / model_id / 'spec.json')
@@ -138,7 +139,8 @@ def model_rows(folder: Path, profile, run_suffix: str = '') -> list[dict[str, An
                'm_loss': _nan(losses.get('m_loss'))}
         row.update({k: _nan(metrics['measures'].get(k)) for k in
                     ('dip', 'dir', 'l3_mse', 'l3_rmse_x1000', 'precision', 'recall')})
-        row.update(labels(load_runs(folder, model_id + run_suffix), profile.em.reward_target,
+        row.update(labels(load_runs(folder, gc.run_name(model_id, em_config)),
+                          profile.em.reward_target,
                           tuple(profile.policies.label_budgets)))
         rows.append(row)
     return rows
@@ -163,8 +165,8 @@ def correlation_tables(rows: list[dict], label: str = LABEL) -> dict[str, Any]:
 def baseline_runs(folder: Path, profile) -> dict[str, list[dict]]:
     """{baseline kind: its runs} for the profile's baseline.kinds (policies/baseline/ for
     'white', policies/baseline_<kind>_em/ for the others)."""
-    from latent_campaign.schedule import baseline_em_config, run_name
-    return {kind: load_runs(folder, run_name('baseline', baseline_em_config(kind)))
+    from latent_campaign.schedule import baseline_em_config
+    return {kind: load_runs(folder, gc.run_name(gc.BASELINE_RUN, baseline_em_config(kind)))
             for kind in profile.baseline.kinds}
 
 
@@ -236,16 +238,15 @@ def em_config_changes(name: str, batch_size: int) -> str:
 
 
 def faithful_comparison(folder: Path, profile, rows: list[dict],
-                        em_config: str = 'paper') -> dict[str, Any] | None:
+                        em_config: str = gc.EM_CONFIG_PAPER) -> dict[str, Any] | None:
     """EM in a named configuration (em_config 'paper': eqs. (5)/(6) as written, or one of its
     changes alone) against the tuned defaults: the model ranking (Spearman over the labels)
     and the sign of every correlation finding."""
     from latent_campaign.findings import FINDINGS, cell
     from latent_campaign.prediction import spearman
-    from latent_campaign.schedule import run_name
     if not profile.faithful_em.seeds:
         return None
-    faithful = model_rows(folder, profile, run_name('', em_config))
+    faithful = model_rows(folder, profile, em_config)
     both = [(t, f) for t, f in zip(rows, faithful)
             if math.isfinite(t[LABEL]) and math.isfinite(f[LABEL])]
     if len(both) < 3:

@@ -31,8 +31,11 @@ import threading
 import time
 from typing import Callable
 
-# The manager in a graph: its package, and its executable and node name (one word for both).
-PACKAGE, MANAGER = 'latent_policy_lifecycle', 'lifecycle_manager'
+from latent_policy_common import graph_contract as gc
+
+# The manager in a graph: its package, and its executable and node name (one word for both;
+# the graph contract's).
+PACKAGE, MANAGER = 'latent_policy_lifecycle', gc.LIFECYCLE_MANAGER
 
 STARTUP, PAUSE, RESUME, RESET, SHUTDOWN = 0, 1, 2, 3, 4
 COMMAND_NAMES = {STARTUP: 'startup', PAUSE: 'pause', RESUME: 'resume', RESET: 'reset',

@@ -10,6 +10,7 @@ from typing import Callable
 
 from std_srvs.srv import Trigger
 
+from latent_policy_common import graph_contract as gc
 from latent_policy_common.node_runtime import RESEND_AFTER_S, call_service
 from latent_policy_lifecycle import lifecycle as lc
 from latent_policy_msgs.srv import ManageLifecycleNodes
@@ -33,8 +34,9 @@ class LifecycleManagerClient:
 
     def __init__(self, node, manager: str = lc.MANAGER):
         self.node, self.manager = node, manager
-        self._manage = node.create_client(ManageLifecycleNodes, f'{manager}/manage_nodes')
-        self._is_active = node.create_client(Trigger, f'{manager}/is_active')
+        self._manage = node.create_client(ManageLifecycleNodes,
+                                          gc.private(manager, gc.MANAGE_NODES))
+        self._is_active = node.create_client(Trigger, gc.private(manager, gc.IS_ACTIVE))
 
     def wait_for_manager(self, timeout: float = 60.0,
                          poll: Callable[[], None] | None = None) -> None:

@@ -6,15 +6,14 @@ from __future__ import annotations
 
 import pytest
 
-from latent_policy_commander.commander import (
-    LIFECYCLE,
-    LIFECYCLE_REFUSED,
-    SELECT_MODEL,
-    Commander,
-    GoalFailed,
-)
-from latent_policy_commander.graph import Graph
 from latent_policy_lifecycle import lifecycle as lc
+
+# Starts node processes (graph); the commander imports rclpy, so a ROS-free run skips this module.
+pytestmark = pytest.mark.graph
+commander = pytest.importorskip('latent_policy_commander.commander', exc_type=ImportError)
+LIFECYCLE, LIFECYCLE_REFUSED, SELECT_MODEL = (commander.LIFECYCLE, commander.LIFECYCLE_REFUSED,
+                                              commander.SELECT_MODEL)
+Commander, GoalFailed, Graph = commander.Commander, commander.GoalFailed, commander.Graph
 
 GENERATOR = 'trajectory_generator'
 

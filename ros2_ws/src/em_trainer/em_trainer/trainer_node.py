@@ -38,7 +38,10 @@ import math
 from pathlib import Path
 import time
 
+import torch
+
 from em_trainer.cli import make_config
+from em_trainer.runs import RunFolder, run_training
 from latent_policy_common import contracts
 from latent_policy_common import conversions as cv
 from latent_policy_common import graph_contract as gc
@@ -154,7 +157,6 @@ class EMTrainerNode(ManagedNode):
         # No device parameter: EM trains on the CPU (its networks are small and each iteration
         # waits on the simulator); the GPU paths are the generative models' training and the
         # trajectory_generator node (the campaign gives its --device to those only).
-        import torch
         torch.set_num_threads(max(1, threads))
         self.simulator = SimulatorPeer(self, timeout,
                                        calls=(gc.RESET_SCENES, gc.EXECUTE_TRAJECTORIES))
@@ -184,13 +186,11 @@ class EMTrainerNode(ManagedNode):
 
     def check_output_dir(self, output_dir: str):
         """The run folder, resolved and checked; ValueError with the reason."""
-        from em_trainer.runs import RunFolder
         folder = confined_path(output_dir, self.results_root or None, 'output_dir')
         check_writable_dir(folder, 'output_dir')
         RunFolder(folder).stored_config()  # a corrupt config.json is refused naming it
         found = RunFolder(folder).checkpoints()
         if found:
-            import torch
             try:
                 torch.load(found[-1][1], weights_only=True)
             except Exception as e:  # noqa: BLE001 - torch raises several types for bad files
@@ -252,7 +252,6 @@ class EMTrainerNode(ManagedNode):
               chunks: dict[str, int | None]) -> dict:
         """Algorithm 1's iterations over the graph: every episode published, feedback once per
         iteration, stopping at the next iteration boundary once a cancel is requested."""
-        from em_trainer.runs import run_training
         goal = goal_handle.request
         # A run with a non-default EM configuration gets its own id (and campaign folder).
         run_id = gc.run_id(model_id, goal.em_config, goal.seed)

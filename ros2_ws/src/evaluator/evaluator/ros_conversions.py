@@ -5,7 +5,8 @@ The conversion pairs of the evaluator's message family, next to each other (roun
 in tests/evaluator/test_evaluator_node.py).  ``msg_to_record`` only reads fields, so it works
 on a live message and on one decoded from a bag by rosbags: offline replay
 (``evaluator.offline``) imports this module without rclpy or the generated message classes,
-which the two builders import when called.
+which the builders import when called (each import says 'deferred: ROS-free readers'; the
+offline replay runs with every message package blocked: tests/common/test_import_graph.py).
 """
 from __future__ import annotations
 
@@ -32,7 +33,7 @@ def settings_to_goal(settings: EvaluationSettings, model_id: str, dataset_path: 
     """EvaluationSettings (+ what to score, the data set, where to write) -> an EvaluateModel
     goal.  ValueError for a setting the goal cannot carry that is not its default (the
     evaluator would score with the default)."""
-    from latent_policy_msgs.action import EvaluateModel
+    from latent_policy_msgs.action import EvaluateModel  # deferred: ROS-free readers
     carried = {'seed', 'measures', *GOAL_SETTINGS}
     base = EvaluationSettings()
     lost = [f for f, v in settings.to_dict().items()
@@ -66,7 +67,7 @@ def settings_from_goal(goal) -> EvaluationSettings:
 
 def record_to_msg(rec: SampleRecord, evaluation_id: str, model_id: str, stamp):
     """SampleRecord -> latent_policy_msgs/EvaluationSamples."""
-    from latent_policy_msgs.msg import EvaluationSamples
+    from latent_policy_msgs.msg import EvaluationSamples  # deferred: ROS-free readers
     msg = EvaluationSamples()
     msg.header.stamp = stamp
     msg.evaluation_id, msg.model_id, msg.kind = evaluation_id, model_id, rec.kind
@@ -100,7 +101,7 @@ def msg_to_record(msg) -> SampleRecord:
 
 def metrics_msg(result, model_id: str, family: str, stamp):
     """An EvaluationResult -> latent_policy_msgs/ModelMetrics (NaN for a measure not computed)."""
-    from latent_policy_msgs.msg import ModelMetrics
+    from latent_policy_msgs.msg import ModelMetrics  # deferred: ROS-free readers
     m = ModelMetrics()
     m.header.stamp = stamp
     m.model_id, m.family, m.latent_dim = model_id, family, int(result.latent_dim)

@@ -32,6 +32,7 @@ import threading
 import numpy as np
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
 from std_msgs.msg import Float32MultiArray
+import torch
 from trajectory_msgs.msg import JointTrajectory
 
 from generative_models.model import TrajectoryModel
@@ -84,7 +85,6 @@ class TrajectoryGeneratorNode(ManagedNode):
         self.max_latents = int(declare(self, 'max_latents', 16384,
                                        'Most latents in one generate_trajectories request',
                                        read_only=True, integer_range=(1, 1 << 20)))
-        import torch
         torch.set_num_threads(max(1, threads))
         self.lock = threading.Lock()
         # (resolved folder, weights sha256) -> model; bounded LRU, so requests for many

@@ -57,11 +57,11 @@ import threading
 import time
 import traceback
 from types import SimpleNamespace
-from typing import TYPE_CHECKING
 import uuid
 import zlib
 
-from latent_campaign import schedule
+from latent_campaign import jobs, schedule
+from latent_campaign.executor import Executor
 from latent_campaign.jobs import JobContext
 from latent_campaign.manifest import CONFIG_FILE, DONE, RUNNING, Manifest
 from latent_campaign.profiles import PROFILES, ConfigError, Profile, load_profile, profile_names
@@ -77,13 +77,12 @@ from latent_campaign.progress import (
     projection_lines,
     this_machine,
 )
+from latent_campaign.replay import replay_campaign
 from latent_campaign.stages import STAGES
+from latent_campaign.timeline import load_records, measured_rates
 from latent_policy_commander.processes import STOP, Interrupted
 from latent_policy_common.dds import discovery_range
 from latent_policy_common.files import write_json
-
-if TYPE_CHECKING:
-    from latent_campaign.executor import Executor
 
 log = logging.getLogger('campaign')
 
@@ -157,7 +156,6 @@ class Campaign:
                           run_token=self.run_token, grace=STOP.grace)
 
     def _open_executor(self) -> None:
-        from latent_campaign.executor import Executor
         gpu = device_kind(self.device) == 'cuda'
         self.ex = Executor(self.scheduler, self.jobs, gpu=gpu, retries=self.retries)
         self.ex.check_shared_folder(self.folder.resolve(), self.run_token)
@@ -202,7 +200,6 @@ class Campaign:
         """Every job of the stages to run, submitted at once with its dependencies as futures:
         an evaluation or a policy run starts as soon as its model exists (earlier stages
         first when jobs compete for workers)."""
-        from latent_campaign import jobs
         p, ctx = self.profile, self.context()
 
         def want(stage):
@@ -385,7 +382,6 @@ class Campaign:
 
     def _measure_records(self) -> None:
         """This run's rates from its timeline records (latent_campaign.timeline)."""
-        from latent_campaign.timeline import load_records, measured_rates
         try:
             recs = load_records(self.logs / 'jobs.jsonl', self.run_token)
             for key, (sec, units) in measured_rates(recs, self.profile).items():
@@ -524,7 +520,6 @@ class Campaign:
                          key=lambda b: b['reward'], default={})
         shown = {}
         if best:
-            from latent_campaign import jobs
             fut = self.submit(stage + '_showcase', 'showcase', jobs.showcase_job,
                               self.context(), stage, best)
             while not fut.done():
@@ -555,14 +550,16 @@ class Campaign:
         return self._policy_stage('faithful_em')
 
     def stage_analysis(self):
+        # deferred: the report imports scipy (~1.4 s, through latent_campaign.findings: python
+        # -c after importing this module, median of 5 runs under load), which only the analysis
+        # and report stages need, not campaign --help, --print-config or a resumed run's start
         from latent_campaign.report import analyse
         analysis = analyse(self.folder, self.profile)
         write_json(self.folder / 'metrics' / 'analysis.json', analysis)
         return {}
 
     def stage_report(self):
-        from latent_campaign.replay import replay_campaign
-        from latent_campaign.report import write_report
+        from latent_campaign.report import write_report  # deferred: scipy (stage_analysis)
         replay = replay_campaign(self.folder)
         write_json(self.folder / 'report' / 'replay.json', replay)
         bad = [r for r in replay['evaluations'] + replay['curves'] if r['status'] == 'mismatch']

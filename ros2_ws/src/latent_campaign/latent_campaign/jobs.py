@@ -24,13 +24,17 @@ from __future__ import annotations
 
 from contextlib import contextmanager
 from dataclasses import dataclass
+import functools
 import logging
 import os
 from pathlib import Path
+import resource
 import subprocess
+import threading
 import time
 
 from latent_campaign.profiles import Profile
+from latent_campaign.progress import TrainingLogTail
 from latent_policy_bringup.graphs import GRAPHS
 from latent_policy_commander.processes import (
     STOP,
@@ -40,7 +44,16 @@ from latent_policy_commander.processes import (
     stop_children,
 )
 from latent_policy_common import graph_contract as gc
+from latent_policy_common.domains import claim_domain_id
 from latent_policy_common.files import read_json, write_json
+
+# Two kinds of import stay in the functions that use them:
+# - distributed ('deferred: dask logging'): dask reads DASK_LOGGING__DISTRIBUTED when it is
+#   first imported, and the campaign imports this module before latent_campaign.executor sets
+#   it (executor._quiet);
+# - the commander ('deferred: ROS-free campaign'): it imports rclpy and the message packages,
+#   while the campaign process, which imports this module, runs without them (docs/design.md;
+#   LP_BLOCK_ROS=1 runs of the campaign's tests); only a job on a worker talks to a graph.
 
 log = logging.getLogger(__name__)
 
@@ -100,7 +113,7 @@ def emit(ctx: JobContext, **msg) -> None:
     Each event names its job's Dask key (``task``)."""
     global _WORKER
     try:
-        from distributed import get_worker
+        from distributed import get_worker  # deferred: dask logging (module top)
         _WORKER = get_worker()
     except (ImportError, ValueError):
         pass
@@ -110,7 +123,7 @@ def emit(ctx: JobContext, **msg) -> None:
 
 def _current_task() -> str:
     try:
-        from distributed import get_worker
+        from distributed import get_worker  # deferred: dask logging (module top)
         return str(get_worker().get_current_task())
     except (ImportError, ValueError, KeyError):
         return ''
@@ -125,7 +138,6 @@ def domain_slot(base: int):
     holders: the job's node processes inherit the locked descriptor, so an id is free again only
     when the job and every node it started have exited (a SIGKILLed worker's orphaned nodes keep
     it until they are gone).  Yields (domain id, the locked fd to pass to children)."""
-    from latent_policy_common.domains import claim_domain_id
     try:
         claim = claim_domain_id(base)
     except RuntimeError as e:
@@ -171,8 +183,6 @@ def run_cli(ctx: JobContext, stop: JobStop, package: str, exe: str, args: list[s
 def _interruptible(fn):
     """A job stopped by the client's stop returns {'interrupted': ...} (not an exception:
     Dask would retry it)."""
-    import functools
-
     @functools.wraps(fn)
     def wrapper(ctx, *args, **kw):
         global _TASK
@@ -198,7 +208,6 @@ def _interruptible(fn):
 def _cpu_seconds() -> float:
     """CPU seconds of this worker process and of its children that have exited (a job's CLI
     and node processes, reaped when the job stops them)."""
-    import resource
     me, kids = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(
         resource.RUSAGE_CHILDREN)
     return me.ru_utime + me.ru_stime + kids.ru_utime + kids.ru_stime
@@ -226,7 +235,6 @@ def dataset_job(ctx: JobContext) -> dict:
 
 @_interruptible
 def model_job(ctx: JobContext, model_id: str, epochs: int, _dataset=None) -> dict:
-    from latent_campaign.progress import TrainingLogTail
     p, models = ctx.profile, ctx.root / 'models'
     if (models / model_id / 'spec.json').is_file():
         return {'model_id': model_id}
@@ -278,6 +286,7 @@ def job_graph(ctx: JobContext, job: str, stop: JobStop, graph: str):
     yielded (a refused transition is a JobError naming the node), and shuts them down in
     reverse order when the job's body ends normally.  Stopped (SIGINT, SIGKILL after the grace
     period) when the job ends, however it ends."""
+    # deferred: ROS-free campaign (module top)
     from latent_policy_commander.commander import Commander, GoalFailed
     from latent_policy_commander.graph import Graph
     p, spec = ctx.profile, GRAPHS[graph]
@@ -326,6 +335,7 @@ def recording(ctx: JobContext, tasks, job: str) -> Path:
 
 @_interruptible
 def evaluation_job(ctx: JobContext, model_id: str, _model=None) -> dict:
+    # deferred: ROS-free campaign (module top)
     from latent_policy_commander.commander import EVALUATE, GoalFailed
     stop = JobStop(ctx)
     if (ctx.root / 'metrics' / f'{model_id}.json').is_file():
@@ -356,8 +366,7 @@ def policy_job(ctx: JobContext, stage: str, model_id: str, method: str, seed: in
                iterations: int, em_config: str = '', _model=None) -> dict:
     """One policy run; writes policies/<run name>/<seed>/run.json and returns it with the
     run's best episode (for the stage's showcase)."""
-    import threading
-
+    # deferred: ROS-free campaign (module top)
     from latent_policy_commander.commander import TRAIN_POLICY, GoalFailed
     p, stop = ctx.profile, JobStop(ctx)
     run_name = gc.run_name(model_id, em_config)
@@ -402,6 +411,7 @@ def showcase_job(ctx: JobContext, stage: str, best: dict) -> dict:
     """The stage's best episode as a robot would show it, into bags/<stage>_showcase_<k>: the
     scene's camera image (640 x 480), then its trajectory as a motion (a joint state per
     0.1 s)."""
+    # deferred: ROS-free campaign (module top)
     from latent_policy_commander.commander import SHOWCASE, GoalFailed
     if 'trajectory' not in best:
         return {}

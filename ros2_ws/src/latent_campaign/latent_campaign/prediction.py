@@ -337,6 +337,16 @@ def regenerate_dataset(config: Mapping[str, Any], dest: Path) -> Path:
                                             planner=p.dataset.planner))
 
 
+def study_analysis_path(study: Path) -> Path:
+    """analysis.json of a study: metrics/analysis.json of a campaign folder, or analysis.json
+    at the top of a committed results folder (results/study)."""
+    for p in (study / 'metrics' / 'analysis.json', study / 'analysis.json'):
+        if p.is_file():
+            return p
+    raise FileNotFoundError(f'{study} has neither metrics/analysis.json (a campaign folder) nor '
+                            'analysis.json (a committed results folder)')
+
+
 def _study_settings(study: Path) -> tuple[dict[str, Any], str]:
     """The study's evaluation settings and where they came from."""
     some = next(iter(sorted((study / 'metrics').glob('[!a]*.json'))), None) \
@@ -352,7 +362,6 @@ def _study_settings(study: Path) -> tuple[dict[str, Any], str]:
 
 
 def main(argv=None) -> int:
-    from latent_campaign.report import study_analysis_path  # deferred: circular import
     ap = argparse.ArgumentParser(description='Predict the policy performance (label) of a '
                                              'generative model from its measures, before any '
                                              'policy training, with a finished study.')

@@ -29,6 +29,7 @@ import yaml
 from evaluator.ros_conversions import GOAL_SETTINGS
 from evaluator.settings import EvaluationSettings
 from generative_models import grid
+from latent_policy_commander.processes import install_prefix
 
 
 class ConfigError(ValueError):
@@ -348,7 +349,6 @@ def _build(cls, data: Any, where: str):
 # --- files, names and overrides ------------------------------------------------------------
 def profiles_dir() -> Path:
     """The shipped profiles: the installed share folder, else this source tree's."""
-    from latent_policy_commander.processes import install_prefix
     installed = install_prefix() / 'latent_campaign' / 'share' / 'latent_campaign' / 'config' \
         / 'profiles'
     if installed.is_dir():

@@ -25,6 +25,10 @@ import threading
 import time
 from typing import Any, Sequence
 
+from tqdm import tqdm
+
+from latent_campaign.schedule import STAGE_ORDER, plan_jobs, simulate
+from latent_policy_commander.processes import share_file
 from latent_policy_common.files import read_json, write_json
 
 REFERENCE_FILE = 'config/reference_rates.json'
@@ -44,7 +48,6 @@ def reference() -> dict:
     """config/reference_rates.json: {'machine': {...}, 'measured', 'campaigns', 'rates'}
     (installed to share/latent_campaign/; read from the source tree outside an install)."""
     try:
-        from latent_policy_commander.processes import share_file
         path = share_file('latent_campaign', REFERENCE_FILE)
     except (FileNotFoundError, RuntimeError, KeyError):
         path = Path(__file__).resolve().parents[1] / REFERENCE_FILE
@@ -70,6 +73,9 @@ def this_machine() -> dict:
     except OSError:
         pass
     try:
+        # deferred: torch costs ~3.5 s of import, which campaign --help, --print-config and
+        # the ROS-free tests of profiles and projections never need (python -c after
+        # importing latent_campaign.campaign, median of 5 runs under load)
         import torch
         cap, version = torch.backends.cpu.get_cpu_capability(), str(torch.__version__)
     except (ImportError, AttributeError):
@@ -107,7 +113,7 @@ def device_kind(device: str) -> str:
         return 'cpu'
     if device.startswith('cuda'):
         return 'cuda'
-    import torch
+    import torch  # deferred: only --device auto asks torch (see this_machine)
     return 'cuda' if torch.cuda.is_available() else 'cpu'
 
 
@@ -248,7 +254,6 @@ def projected(profile, rates: Rates, jobs: int, device_kind: str | None = None,
               stages: Sequence[str] | None = None, item_done=None) -> dict | None:
     """The projected schedule of a campaign run (latent_campaign.schedule.simulate): its
     stages' (start, end) and its wall time; None when a rate is not known."""
-    from latent_campaign.schedule import STAGE_ORDER, plan_jobs, simulate
     todo = list(stages if stages is not None else STAGE_ORDER)
     return simulate(profile, plan_jobs(profile, todo, item_done), todo,
                     rates.value(device_kind), jobs)
@@ -341,7 +346,6 @@ class Board:
     def write(self, line: str) -> None:
         with self._lock:
             if self.tty:
-                from tqdm import tqdm
                 tqdm.write(line, file=self.stream)
             else:
                 print(line, file=self.stream, flush=True)
@@ -355,7 +359,6 @@ class Board:
     def campaign(self, total_stages: int) -> None:
         with self._lock:
             if self.tty:
-                from tqdm import tqdm
                 self._overall = tqdm(total=total_stages, desc='campaign', position=0,
                                      unit='stage', file=self.stream,
                                      bar_format='{l_bar}{bar}| {n_fmt}/{total_fmt} stages '
@@ -371,7 +374,6 @@ class Board:
             self.end_stage()
             self.stage_name, self._stage_total, self._stage_done = name, total, done
             if self.tty:
-                from tqdm import tqdm
                 self._stage_bar = tqdm(total=total, initial=done, desc=name, position=1,
                                        leave=False, unit=unit, file=self.stream)
                 if self._overall is not None:
@@ -423,7 +425,6 @@ class Board:
             self.jobs[key] = {'n': 0, 'total': total, 'unit': unit, 'text': '', 'shown': 0.0,
                               'stage': stage}
             if self.tty:
-                from tqdm import tqdm
                 used = {b.pos for b in self._bars.values()}
                 pos = next(k for k in range(2, 3 + len(used)) if k not in used and -k not in used)
                 self._bars[key] = tqdm(total=total, desc=f'  {key}', unit=unit, leave=False,

@@ -2,15 +2,34 @@
 and finding-by-finding agreement with the paper, all computed from the campaign's own files."""
 from __future__ import annotations
 
+import argparse
 import csv
+import dataclasses
 import math
 from pathlib import Path
+import sys
 from typing import Any
 
 import numpy as np
 
+from evaluator.correlation import NEAR_ZERO_SPREAD, ard_table, family_tables
+from latent_campaign import findings
+from latent_campaign.findings import FINDINGS, cell
+from latent_campaign.prediction import leave_one_out, spearman, study_analysis_path
+from latent_campaign.schedule import baseline_em_config
+from latent_campaign.sensitivity import BOOTSTRAP_RESAMPLES, BOOTSTRAP_SEED, finding_sensitivity
+from latent_campaign.stages import STAGES
+from latent_campaign.timeline import write_timeline
 from latent_policy_common import graph_contract as gc
+from latent_policy_common.bags import bag_summary
 from latent_policy_common.files import atomic_write, read_json
+
+# Two kinds of import stay in the functions that use them:
+# - matplotlib ('deferred: figures'): matplotlib.use('Agg') (_figures) must run before pyplot
+#   is imported, and the analysis stage and reread_findings draw nothing (matplotlib.pyplot
+#   ~1.6 s of import after latent_campaign.campaign, python -c, median of 5 runs under load);
+# - em_trainer.em ('deferred: torch'): torch (~3.5 s) for one table of the report, which the
+#   analysis stage and reread_findings never need.
 
 MEASURES = ('dip', 'dir', 'l3_mse', 'precision', 'recall')
 # Tables 3 and 4 inputs beyond the five measures (paper Section 6.3).
@@ -152,7 +171,6 @@ def _finite(rows, label):
 
 def correlation_tables(rows: list[dict], label: str = LABEL) -> dict[str, Any]:
     """Tables 3/4 (per family, with the family's extra inputs) and Table 6 for ``label``."""
-    from evaluator.correlation import ard_table, family_tables
     usable = _finite(rows, label)
     try:
         return {'family_tables': family_tables(usable, MEASURES, label=label,
@@ -165,7 +183,6 @@ def correlation_tables(rows: list[dict], label: str = LABEL) -> dict[str, Any]:
 def baseline_runs(folder: Path, profile) -> dict[str, list[dict]]:
     """{baseline kind: its runs} for the profile's baseline.kinds (policies/baseline/ for
     'white', policies/baseline_<kind>_em/ for the others)."""
-    from latent_campaign.schedule import baseline_em_config
     return {kind: load_runs(folder, gc.run_name(gc.BASELINE_RUN, baseline_em_config(kind)))
             for kind in profile.baseline.kinds}
 
@@ -226,9 +243,7 @@ def em_config_changes(name: str, batch_size: int) -> str:
     """What a named EM configuration changes from the tuned defaults, from
     em_trainer.em.em_config_overrides itself: 'field tuned -> this; ...' and the M-step's Adam
     steps per iteration once its buffer is full."""
-    import dataclasses
-
-    from em_trainer.em import EMConfig, em_config_overrides, m_step_updates
+    from em_trainer.em import EMConfig, em_config_overrides, m_step_updates  # deferred: torch
     tuned = EMConfig(batch_size=batch_size, **em_config_overrides('', batch_size))
     this = dataclasses.replace(tuned, **em_config_overrides(name, batch_size))
     a, b = tuned.to_dict(), this.to_dict()
@@ -242,8 +257,6 @@ def faithful_comparison(folder: Path, profile, rows: list[dict],
     """EM in a named configuration (em_config 'paper': eqs. (5)/(6) as written, or one of its
     changes alone) against the tuned defaults: the model ranking (Spearman over the labels)
     and the sign of every correlation finding."""
-    from latent_campaign.findings import FINDINGS, cell
-    from latent_campaign.prediction import spearman
     if not profile.faithful_em.seeds:
         return None
     faithful = model_rows(folder, profile, em_config)
@@ -328,9 +341,6 @@ def analysis_from_rows(rows: list[dict], de: dict[str, Any]) -> dict[str, Any]:
     numbers) alone: Tables 3, 4 and 6, the findings with their power, the expected agreement,
     the sensitivity readings and the prediction.  ``reread_findings`` reruns it on a committed
     analysis.json, whose run folders are not committed."""
-    from latent_campaign import findings
-    from latent_campaign.prediction import leave_one_out
-    from latent_campaign.sensitivity import finding_sensitivity
     out: dict[str, Any] = {'models': rows, 'data_efficiency': de}
     out.update(correlation_tables(rows))
     alt = {**correlation_tables(rows, LABEL_MAX_OVER_SEEDS), 'data_efficiency': de,
@@ -376,7 +386,7 @@ def _csv(path: Path, rows: list[dict], cols: list[str]) -> None:
 
 def _save(fig, out: Path, name: str, dpi: int = 110) -> str:
     """Lay out, write and close one figure; returns its file name (relative to the report)."""
-    import matplotlib.pyplot as plt
+    import matplotlib.pyplot as plt  # deferred: figures (module top)
     fig.tight_layout()
     fig.savefig(out / name, dpi=dpi)
     plt.close(fig)
@@ -385,7 +395,7 @@ def _save(fig, out: Path, name: str, dpi: int = 110) -> str:
 
 def _figures(folder: Path, out: Path, a: dict) -> dict[str, str]:
     """Every figure of the report, drawn in this order; returns {key: file name}."""
-    import matplotlib
+    import matplotlib  # deferred: figures (module top)
     matplotlib.use('Agg')
     rows = a['models']
     bases = {k: runs for k, runs in {'white': a.get('baseline', []),
@@ -413,7 +423,7 @@ def _figure3_learning_curves(folder: Path, out: Path, a: dict, rows: list[dict],
                              bases: dict[str, list[dict]]) -> str:
     """Figure 3: mean reward vs episodes per family (mean and std over seeds), with each
     trajectory-space baseline kind over the latent runs' budget."""
-    import matplotlib.pyplot as plt
+    import matplotlib.pyplot as plt  # deferred: figures (module top)
     fams = [f for f in ('vae', 'infogan') if any(r['family'] == f for r in rows)]
     fig, axes = plt.subplots(1, max(1, len(fams)), figsize=(6 * max(1, len(fams)), 4),
                              squeeze=False)
@@ -439,7 +449,7 @@ def _figure3_learning_curves(folder: Path, out: Path, a: dict, rows: list[dict],
 
 def _figure4_dip_dir(out: Path, rows: list[dict]) -> str:
     """DiP and DiR (Section 5.2.1) per model."""
-    import matplotlib.pyplot as plt
+    import matplotlib.pyplot as plt  # deferred: figures (module top)
     fig, ax = plt.subplots(1, 2, figsize=(10, 3.5))
     ids = [r['model_id'] for r in rows]
     ax[0].bar(ids, [r['dip'] for r in rows])
@@ -453,7 +463,7 @@ def _figure4_dip_dir(out: Path, rows: list[dict]) -> str:
 
 def _figure5_precision_recall(out: Path, rows: list[dict]) -> str:
     """Precision vs recall (Section 5.2.3) per model, one marker per family."""
-    import matplotlib.pyplot as plt
+    import matplotlib.pyplot as plt  # deferred: figures (module top)
     fig, ax = plt.subplots(figsize=(5, 4))
     for fam, marker in (('vae', 'o'), ('infogan', 's')):
         sel = [r for r in rows if r['family'] == fam]
@@ -471,7 +481,7 @@ def _figure5_precision_recall(out: Path, rows: list[dict]) -> str:
 def _figure_baseline(folder: Path, out: Path, a: dict, rows: list[dict],
                      bases: dict[str, list[dict]]) -> str:
     """Data efficiency: each baseline's whole run against the best latent model's curve."""
-    import matplotlib.pyplot as plt
+    import matplotlib.pyplot as plt  # deferred: figures (module top)
     fig, ax = plt.subplots(figsize=(6, 4))
     for (kind, base), ls in zip(bases.items(), ('-',) + _BASELINE_STYLES * len(bases)):
         eps, m, sd = seed_averaged(base)
@@ -495,7 +505,7 @@ def _figure_baseline(folder: Path, out: Path, a: dict, rows: list[dict],
 def _figure_training_curves(folder: Path, out: Path, rows: list[dict]) -> str | None:
     """The generative models' training logs (beta-VAE KL and reconstruction, InfoGAN G loss);
     None unless every model has one."""
-    import matplotlib.pyplot as plt
+    import matplotlib.pyplot as plt  # deferred: figures (module top)
     logs = {r['model_id']: folder / 'models' / r['model_id'] / 'training_log.csv' for r in rows}
     if not (all(p.is_file() for p in logs.values()) and logs):
         return None
@@ -559,7 +569,6 @@ def _verdict_table(a: dict) -> str:
 
 def _sensitivity_md(a: dict) -> list[str]:
     """The correlation findings read other ways (latent_campaign.sensitivity)."""
-    from latent_campaign.sensitivity import BOOTSTRAP_RESAMPLES, BOOTSTRAP_SEED
     rows = a.get('sensitivity') or []
     if not rows:
         return []
@@ -848,7 +857,6 @@ def _configuration_md(profile) -> list[str]:
 
 def _stages_md(manifest: dict) -> list[str]:
     """Each stage's status and wall time from the manifest (this one is being written)."""
-    from latent_campaign.stages import STAGES
     stage_rows = [{'stage': s, 'status': ('writing this report' if s == 'report' else
                                           manifest['stages'][s]['status']),
                    'seconds': manifest['stages'][s].get('seconds', math.nan)}
@@ -859,7 +867,6 @@ def _stages_md(manifest: dict) -> list[str]:
 def _timeline_md(folder: Path, out: Path, profile) -> list[str]:
     """report/timeline.png and timeline.csv of this run of the campaign (logs/jobs.jsonl,
     latent_campaign.timeline): one bar per job on its worker."""
-    from latent_campaign.timeline import write_timeline
     files = write_timeline(folder, out, f'campaign timeline: profile {profile.name}')
     if files is None:
         return ['## Timeline', '', 'no timeline record (logs/jobs.jsonl) in this campaign', '']
@@ -876,7 +883,6 @@ def _timeline_md(folder: Path, out: Path, profile) -> list[str]:
 
 def _bags_md(folder: Path) -> list[str]:
     """Every bag's message count, size, splits and topics (the last section)."""
-    from latent_policy_common.bags import bag_summary
     bags = []
     for b in sorted((folder / 'bags').glob('*')):
         try:
@@ -893,21 +899,10 @@ def _bags_md(folder: Path) -> list[str]:
 
 
 # --- rereading a committed study ----------------------------------------------------------------
-def study_analysis_path(study: Path) -> Path:
-    """analysis.json of a study: metrics/analysis.json of a campaign folder, or analysis.json
-    at the top of a committed results folder (results/study)."""
-    for p in (study / 'metrics' / 'analysis.json', study / 'analysis.json'):
-        if p.is_file():
-            return p
-    raise FileNotFoundError(f'{study} has neither metrics/analysis.json (a campaign folder) nor '
-                            'analysis.json (a committed results folder)')
-
-
 def reread(study: Path, output: Path) -> Path:
     """The findings with their power, the sensitivity readings, Table 6 and the prediction
     recomputed from a study's analysis.json alone (its model rows and data-efficiency
     numbers): ``output``/findings_power.md with findings_power.csv and sensitivity.csv."""
-    from evaluator.correlation import NEAR_ZERO_SPREAD
     src = study_analysis_path(study)
     a = read_json(src)
     new = analysis_from_rows(a['models'], a.get('data_efficiency', {}))
@@ -938,8 +933,6 @@ def reread(study: Path, output: Path) -> Path:
 
 
 def reread_main(argv=None) -> int:
-    import argparse
-    import sys
     ap = argparse.ArgumentParser(description="Recompute a finished study's findings with their "
                                              'power, the sensitivity readings and the '
                                              'prediction from its analysis.json alone.')

@@ -96,6 +96,8 @@ class PolicyRun(NamedTuple):
 def baseline_em_config(kind: str) -> str:
     """The em_config of a trajectory-space baseline kind: '' for 'white' (v1's run name
     'baseline'), the kind itself for 'rbf<K>' (ValueError for an unknown kind)."""
+    # deferred: em_trainer imports torch (~3.5 s), which campaign --help, --print-config and
+    # the ROS-free tests of profiles and projections never need (see progress.this_machine)
     from em_trainer.actions import basis_of_kind
     return kind if basis_of_kind(kind) else ''
 
@@ -103,7 +105,7 @@ def baseline_em_config(kind: str) -> str:
 def check_policy_configs(profile) -> None:
     """ValueError naming a baseline kind or faithful EM configuration of ``profile`` that the
     em_trainer would refuse (checked when a campaign opens, not when its job runs)."""
-    from em_trainer.em import em_config_overrides
+    from em_trainer.em import em_config_overrides  # deferred: torch (baseline_em_config)
     for kind in profile.baseline.kinds:
         baseline_em_config(kind)
     for name in profile.faithful_em.configs:

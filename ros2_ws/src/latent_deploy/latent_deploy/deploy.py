@@ -36,12 +36,23 @@ import time
 import zlib
 
 import numpy as np
+import torch
 
+from em_trainer.em import EMTrainer, evaluation_seeds
+from em_trainer.local_env import LocalEnvironment
+from latent_deploy import video
+from latent_deploy.bundle import BundleError, PolicyBundle, default_model, export_bundle
+from latent_deploy.trials import summarize_trials
 from latent_policy_bringup.graphs import GRAPHS
 from latent_policy_commander.commander import LIFECYCLE, PICK, Commander, GoalFailed
 from latent_policy_commander.graph import Graph
+from latent_policy_common import contracts
 from latent_policy_common import graph_contract as gc
+from latent_policy_common.conversions import controller_msg_to_trajectory
+from latent_policy_common.domains import claim_domain_id
 from latent_policy_common.files import write_json
+from yumi_sim_bridge.kinematics import joint_path
+from yumi_sim_bridge.simulator import YumiSim
 
 GRAPH = GRAPHS['deploy']  # the deployed graph's nodes and parameters (latent_policy_bringup)
 NAMESPACE = GRAPH.namespace
@@ -78,9 +89,6 @@ def trial_record(index: int, seed: int, res, no_result_reason: str) -> dict:
 def motion_of(states: np.ndarray, trajectory_msg) -> np.ndarray:
     """The (80, 7) joint path of a trial: the motion's joint_states as the simulator published
     them, or (when some were not received) the kinematic integration of the trajectory sent."""
-    from latent_policy_common import contracts
-    from latent_policy_common.conversions import controller_msg_to_trajectory
-    from yumi_sim_bridge.kinematics import joint_path
     if states.shape == (contracts.NUM_STEPS + 1, contracts.NUM_JOINTS):
         return states
     return joint_path(controller_msg_to_trajectory(trajectory_msg))
@@ -95,11 +103,7 @@ def in_process_evaluation(bundle, seeds: np.ndarray, mode: str) -> dict:
       of a batch round differently from those of a single row (~1e-7 in alpha and tau), so
       these rewards differ from the per-scene ones in the 7th digit.
     """
-    import torch
 
-    from em_trainer.em import EMTrainer
-    from em_trainer.local_env import LocalEnvironment
-    from yumi_sim_bridge.simulator import YumiSim
     torch.set_num_threads(1)
     out = {}
     with YumiSim() as sim:
@@ -116,8 +120,6 @@ def in_process_evaluation(bundle, seeds: np.ndarray, mode: str) -> dict:
 
 def render_video(out: Path, records: list[dict], motions: dict[int, np.ndarray],
                  bundle_spec: dict) -> list[str]:
-    from latent_deploy import video
-    from yumi_sim_bridge.simulator import YumiSim
     clips = []
     with YumiSim() as sim:
         for rec in records:
@@ -168,7 +170,6 @@ def parse_args(argv):
 def prepare_bundle(args):
     """(output folder, bundle folder, PolicyBundle): the given bundle, or one exported from the
     policy run into <output>/bundle; the output folder must be new or empty."""
-    from latent_deploy.bundle import BundleError, PolicyBundle, default_model, export_bundle
     if args.policy:
         model_id, _ = default_model(Path(args.policy))
         name = f'{Path(args.model).name if args.model else model_id}_' \
@@ -292,7 +293,6 @@ def say_summary(summary: dict, out: Path) -> None:
 
 def main(argv=None) -> int:
     args = parse_args(argv)
-    from latent_deploy.trials import summarize_trials
     t_start = time.monotonic()
     try:
         out, bundle_dir, bundle = prepare_bundle(args)
@@ -301,7 +301,6 @@ def main(argv=None) -> int:
         return 2
     spec = bundle.spec
     seed = args.seed if args.seed is not None else bundle.config.seed
-    from em_trainer.em import evaluation_seeds
     seeds = evaluation_seeds(seed, args.trials)
     say(f'bundle {bundle_dir} ({spec["model_id"]}, N_alpha {spec["latent_dim"]}, iteration '
         f'{spec["source"]["iteration"]}); {args.trials} trials on held-out scenes of seed '
@@ -309,7 +308,6 @@ def main(argv=None) -> int:
     timeout = args.timeout or (38.0 if args.realtime else 30.0)
     domain = args.domain_id or int(os.environ.get('LP_DEPLOY_DOMAIN_ID', 0))
     if not domain:  # a free one near the output folder's hash, held while the graph runs
-        from latent_policy_common.domains import claim_domain_id
         claim = claim_domain_id(1 + zlib.crc32(str(out.resolve()).encode()) % 100)
         domain = claim.domain_id
 

@@ -51,13 +51,16 @@ import shutil
 import tempfile
 import threading
 import time
+import traceback
 
 import numpy as np
 from rclpy.action import ActionServer, CancelResponse, GoalResponse
 from rclpy.callback_groups import ReentrantCallbackGroup
 from sensor_msgs.msg import Image
+import torch
 from trajectory_msgs.msg import JointTrajectory
 
+from latent_deploy.bundle import PolicyBundle, export_bundle
 from latent_policy_common import contracts
 from latent_policy_common import conversions as cv
 from latent_policy_common import graph_contract as gc
@@ -71,6 +74,7 @@ from latent_policy_common.peers import (
 )
 from latent_policy_msgs.action import PickObject
 from latent_policy_msgs.msg import SceneOutcome
+from yumi_sim_bridge.kinematics import joint_path
 
 ENCODINGS = ('rgb8', 'bgr8')
 R = PickObject.Result
@@ -144,7 +148,6 @@ class VisuomotorPolicyNode(ManagedNode):
             self, 'peer_timeout', 10.0, 'Most seconds one reset_scene / generate_trajectories '
             'call waits', float_range=PEER_TIMEOUT_RANGE))
         threads = int(declare(self, 'threads', 1, 'Torch CPU threads', read_only=True))
-        import torch
         torch.set_num_threads(max(1, threads))
         self.bundle = None
         self._tmp_bundle = None
@@ -219,7 +222,6 @@ class VisuomotorPolicyNode(ManagedNode):
 
     # --- lifecycle ------------------------------------------------------------------------
     def load(self) -> None:
-        from latent_deploy.bundle import PolicyBundle, export_bundle
         path = self.bundle_path
         if not path:
             if not self.policy_run:
@@ -309,7 +311,6 @@ class VisuomotorPolicyNode(ManagedNode):
         except PickError as e:
             result.status, result.message = e.status, str(e)
         except Exception as e:  # noqa: BLE001 - a bug answers the goal and is logged
-            import traceback
             self.get_logger().error(f'pick failed: {e!r}\n{traceback.format_exc()}')
             result.status, result.message = R.STATUS_INTERNAL_ERROR, f'internal error: {e!r}'
         key = self.stop_published(gid, result.status)
@@ -412,7 +413,6 @@ class VisuomotorPolicyNode(ManagedNode):
         self.feedback(goal_handle, PickObject.Feedback.PHASE_GENERATING, start)
         traj = self.generate(bundle, alpha, deadline)
         gid = bytes(goal_handle.goal_id.uuid)
-        from yumi_sim_bridge.kinematics import joint_path
         stamp = self.get_clock().now().to_msg()
         msg = cv.trajectory_to_controller_msg(traj, joint_path(traj), stamp)
         t_gen = time.monotonic()

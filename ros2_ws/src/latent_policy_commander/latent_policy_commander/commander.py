@@ -26,13 +26,26 @@ import time
 from typing import Any, Callable, Iterable, Mapping
 
 import numpy as np
+from sensor_msgs.msg import JointState
+from std_srvs.srv import Trigger
 
+from evaluator.ros_conversions import settings_to_goal
 from evaluator.settings import EvaluationSettings
 from latent_policy_commander.graph import Graph
 from latent_policy_commander.processes import Interrupted
+from latent_policy_common import contracts
 from latent_policy_common import graph_contract as gc
-from latent_policy_common.node_runtime import qos_profile, run_goal
+from latent_policy_common.conversions import to_float64_list
+from latent_policy_common.node_runtime import (
+    GoalRejectedError,
+    PeerUnavailableError,
+    qos_profile,
+    run_goal,
+)
 from latent_policy_lifecycle.manager_client import LifecycleError, LifecycleManagerClient
+from latent_policy_msgs.action import EvaluateModel, PickObject, TrainPolicy
+from latent_policy_msgs.msg import Episode
+from latent_policy_msgs.srv import ExecuteTrajectories, ResetScene, SelectModel
 
 Feedback = Callable[[dict], None]
 
@@ -75,8 +88,6 @@ class Commander:
         """The client of the service or action ``name`` of the graph contract (relative to
         the graph's namespace; LIFECYCLE: the graph's lifecycle_manager), made once."""
         if name not in self._clients:
-            from latent_policy_msgs.action import EvaluateModel, PickObject, TrainPolicy
-            from latent_policy_msgs.srv import ExecuteTrajectories, ResetScene, SelectModel
             g = self.graph
             actions = {gc.EVALUATE_MODEL: EvaluateModel, gc.TRAIN_POLICY: TrainPolicy,
                        gc.PICK: PickObject}  # rclpy#1123-safe clients (Graph.action_client)
@@ -146,7 +157,6 @@ class Commander:
         """Make the graph's ``trajectory_generator`` serve ``model_id`` (a registry id or a
         checkpoint folder); the model it serves now: ``{'model_id', 'family', 'latent_dim',
         'prior', 'checkpoint'}``.  Raises :class:`GoalFailed` when it refuses."""
-        from latent_policy_msgs.srv import SelectModel
         r = self.graph.call(self._client(gc.SELECT_MODEL), SelectModel.Request(model_id=model_id))
         if r.status != SelectModel.Response.STATUS_OK:
             raise GoalFailed(SELECT_MODEL, r.status, r.message)
@@ -162,8 +172,6 @@ class Commander:
         ``{'result_path', 'samples_published'}`` (the EvaluationSamples messages the evaluator
         published: one per sample record, the sum of its result's ``record_counts``).  Raises
         :class:`GoalFailed` when the evaluator fails."""
-        from evaluator.ros_conversions import settings_to_goal
-        from latent_policy_msgs.action import EvaluateModel
         goal = settings_to_goal(settings, model_id=model_id, dataset_path=dataset_path,
                                 output_dir=output_dir)
         res = self.graph.run_action(self._client(gc.EVALUATE_MODEL), goal, feedback=(
@@ -193,8 +201,6 @@ class Commander:
         On a stop (Interrupted) while recording, the recorder is first given up to ``grace`` s
         to take every episode seen so far, so the bag keeps all that this attempt published.
         Raises :class:`GoalFailed` when the trainer fails."""
-        from latent_policy_msgs.action import TrainPolicy
-        from latent_policy_msgs.msg import Episode
         g = self.graph
         lock = threading.Lock()
         seen: dict[int, set[int]] = {}  # iteration -> episode indices received
@@ -260,9 +266,6 @@ class Commander:
         """Reset the scene of ``scene_seed`` (publishing its 640 x 480 camera image), then
         execute ``trajectory`` (NUM_JOINTS x NUM_STEPS) as a motion, a joint state per step;
         the terminal reward.  Raises :class:`GoalFailed` ('reset' or 'motion')."""
-        from latent_policy_common import contracts
-        from latent_policy_common.conversions import to_float64_list
-        from latent_policy_msgs.srv import ExecuteTrajectories, ResetScene
         g = self.graph
         r = g.call(self._client(gc.RESET_SCENE), ResetScene.Request(
             seed=scene_seed, publish_image=True, image_width=640, image_height=480))
@@ -281,8 +284,6 @@ class Commander:
         (``sample``: a sample of pi(alpha|s) drawn with ``sample_seed`` instead of the mean):
         the PickObject result (its status says how the pick ended), or None when the policy
         node gave none within ``timeout`` + 15 s (it died or hung)."""
-        from latent_policy_common.node_runtime import GoalRejectedError, PeerUnavailableError
-        from latent_policy_msgs.action import PickObject
         goal = PickObject.Goal(source=PickObject.Goal.SOURCE_RESET_SCENE, seed=int(seed),
                                sample=sample, sample_seed=int(sample_seed),
                                timeout=float(timeout))
@@ -295,7 +296,6 @@ class Commander:
         """Subscribe to ``joint_states`` and keep every motion step (a state with velocities;
         the simulator's idle timer publishes positions only) for :meth:`take_motion`.  Call it
         while the graph comes up, so the subscription has matched before the first motion."""
-        from sensor_msgs.msg import JointState
 
         def on_joint_state(msg) -> None:
             if len(msg.velocity):
@@ -344,7 +344,6 @@ class Commander:
         the caller saw, before the graph's SIGINT (on a stop, or before closing the graph; no
         stop checks: the stop is under way; a recorder that does not answer is given up on
         quietly)."""
-        from std_srvs.srv import Trigger
         g = self.graph
         client = g.node.create_client(Trigger, gc.private(RECORDER, gc.RECORDER_FLUSH))
         end = time.monotonic() + timeout
@@ -362,7 +361,6 @@ class Commander:
         client saw published): a recorder busy writing camera images or large sample records
         lags its publishers, and a SIGINT would drop what it has not taken yet.  Without
         ``counts``: after 0.5 s."""
-        from std_srvs.srv import Trigger
         g = self.graph
         time.sleep(0.5)
         if counts:
@@ -380,7 +378,6 @@ class Commander:
 def _wait_recorded(g: Graph, client, topic: str, count: int, end: float) -> None:
     """Ask the recorder (its flush service, ``client``) until it holds ``count`` messages of
     ``topic`` or the monotonic time ``end`` passes."""
-    from std_srvs.srv import Trigger
     name = g.node.resolve_topic_name(topic)
     while time.monotonic() < end:
         msg = g.call(client, Trigger.Request(), timeout=max(0.5, end - time.monotonic()))

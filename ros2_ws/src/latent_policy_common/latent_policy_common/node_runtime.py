@@ -25,6 +25,7 @@
 """
 from __future__ import annotations
 
+import ctypes
 import functools
 import logging
 import os
@@ -33,7 +34,9 @@ import threading
 import time
 import traceback
 from typing import Any, Callable
+import uuid
 
+from action_msgs.msg import GoalStatus
 from rcl_interfaces.msg import (
     FloatingPointRange,
     IntegerRange,
@@ -41,9 +44,12 @@ from rcl_interfaces.msg import (
     SetParametersResult,
 )
 import rclpy
+from rclpy.action import ActionServer, CancelResponse, GoalResponse
+from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
 from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from unique_identifier_msgs.msg import UUID
 
 from latent_policy_common.dds import discovery_range
 from latent_policy_common.files import probe_writable
@@ -217,8 +223,6 @@ class OneGoalAtATime:
     unless the node is active (as nav2's servers reject goals while inactive)."""
 
     def __init__(self, node: Node, action_type, name: str, execute: Callable, what: str):
-        from rclpy.action import ActionServer, CancelResponse, GoalResponse
-        from rclpy.callback_groups import ReentrantCallbackGroup
         self.node, self.what = node, what
         self.lock = threading.Lock()
 
@@ -276,8 +280,6 @@ def _exit_when_orphaned(grace: float = ORPHAN_GRACE_S) -> None:
     seconds to shut down on that SIGINT, then end the process.  A SIGINT that lands while a node
     is still starting up can leave it waiting forever on a thread that never finishes; this
     makes sure no orphan outlives its campaign."""
-    import ctypes
-    import os
     try:
         sig = ctypes.c_int(0)
         ctypes.CDLL('libc.so.6', use_errno=True).prctl(2, ctypes.byref(sig))  # PR_GET_PDEATHSIG
@@ -406,11 +408,6 @@ def run_goal(client, goal, timeout: float, feedback: Callable[[Any], None] | Non
     out once.  Raises GoalRejectedError, PeerUnavailableError (no answer to the goal within
     ``accept_timeout`` s) or TimeoutError (no result within ``timeout`` s; the goal is then
     cancelled)."""
-    import uuid
-
-    from action_msgs.msg import GoalStatus
-    from unique_identifier_msgs.msg import UUID
-
     name = getattr(client, 'action_name', None) or getattr(client, '_action_name', 'action')
     logger = log or logging.getLogger(__name__)
     goal_id = UUID(uuid=list(uuid.uuid4().bytes))
@@ -485,7 +482,6 @@ class ServiceCaller:
 
     def __init__(self, node: Node, srv_type, name: str, timeout: float = 120.0,
                  resend_after: float | None = RESEND_AFTER_S):
-        from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
         self.node, self.name, self.timeout = node, name, timeout
         self.resend_after = resend_after
         self.client = node.create_client(srv_type, name,

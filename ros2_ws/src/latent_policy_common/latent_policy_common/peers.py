@@ -19,6 +19,10 @@ from dataclasses import dataclass
 from typing import Any, Iterable, Optional
 
 import numpy as np
+from rcl_interfaces.msg import ParameterType
+from rcl_interfaces.srv import GetParameters
+from rclpy.node import NodeNameNonExistentError
+from rclpy.parameter import parameter_value_to_python
 
 from latent_policy_common import contracts
 from latent_policy_common import conversions as cv
@@ -82,9 +86,6 @@ class _Peer:
         name the node does not declare is left out): how a node learns its peer's request
         limits at a goal.  PeerUnavailableError when no node serves them or its
         get_parameters does not answer."""
-        from rcl_interfaces.msg import ParameterType
-        from rcl_interfaces.srv import GetParameters
-        from rclpy.parameter import parameter_value_to_python
         names = list(names)
         service, caller = next(iter(self.callers.items()))
         caller.wait(timeout)
@@ -112,7 +113,6 @@ class _Peer:
 
 def serving_node(node, service: str) -> tuple[str, str] | None:
     """(name, namespace) of the node that serves the resolved ``service``, None if none."""
-    from rclpy.node import NodeNameNonExistentError
     for name, namespace in node.get_node_names_and_namespaces():
         try:
             served = node.get_service_names_and_types_by_node(name, namespace)

@@ -43,7 +43,8 @@ class Executor:
     def __init__(self, scheduler: str | None, jobs: int, gpu: bool = False, retries: int = 2):
         _quiet()
         # deferred: dask reads DASK_LOGGING__DISTRIBUTED when distributed is first imported,
-        # so _quiet() must run first (and the import costs ~1.2 s, measured under load).
+        # so _quiet() must run first (and the import costs ~1.2-1.6 s after importing
+        # latent_campaign.campaign, python -c, medians of 5 runs under load).
         from distributed import Client, LocalCluster
         self.gpu, self.retries, self.cluster = gpu, retries, None
         if scheduler:

@@ -302,8 +302,8 @@ def evaluate_in_process(model_dir: Path, dataset: Path, settings_dict: Mapping[s
     """The model's five measures with the evaluator and simulator cores, with the study's
     evaluation settings (the same numbers the evaluator node would compute)."""
     # deferred: torch (the registry) and pybullet (the simulator) are for --model only; the
-    # report imports this module for its predictor (torch ~5.7 s, simulator ~0.8 s, measured
-    # with python -c under a load of ~12 on 2 cores).
+    # report imports this module for its predictor (the registry ~5 s of import, the
+    # simulator ~1 s, python -c after importing this module, under a load of ~10 on 2 cores)
     from generative_models.registry import load_model
     from yumi_sim_bridge.simulator import YumiSim
     model = load_model(model_dir)
@@ -330,7 +330,8 @@ def settings_from_profile(config: Mapping[str, Any]) -> dict[str, Any]:
 def regenerate_dataset(config: Mapping[str, Any], dest: Path) -> Path:
     """The study's demonstrations rebuilt from its committed seed, size and planner
     (yumi_sim_bridge.demonstrations.build_dataset; one seed gives one data set)."""
-    # deferred: the planner's numba kernels (~1.0 s of import) are for --model only
+    # deferred: the planner's numba kernels (~1 s of import, measured as above) are for
+    # --model only
     from yumi_sim_bridge.demonstrations import build_dataset
     p = profile_from_manifest(config)
     return save_dataset(dest, build_dataset(size=p.dataset.size, seed=p.seed,

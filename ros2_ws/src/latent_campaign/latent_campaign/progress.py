@@ -73,9 +73,9 @@ def this_machine() -> dict:
     except OSError:
         pass
     try:
-        # deferred: torch costs ~3.5 s of import, which campaign --help, --print-config and
-        # the ROS-free tests of profiles and projections never need (python -c after
-        # importing latent_campaign.campaign, median of 5 runs under load)
+        # deferred: torch costs ~3.3 s of import (python -c after importing
+        # latent_campaign.campaign, median of 5 runs under load), which campaign --help,
+        # --print-config and the campaign's ROS-free profile tests never need
         import torch
         cap, version = torch.backends.cpu.get_cpu_capability(), str(torch.__version__)
     except (ImportError, AttributeError):

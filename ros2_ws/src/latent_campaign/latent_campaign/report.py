@@ -28,8 +28,9 @@ from latent_policy_common.files import atomic_write, read_json
 # - matplotlib ('deferred: figures'): matplotlib.use('Agg') (_figures) must run before pyplot
 #   is imported, and the analysis stage and reread_findings draw nothing (matplotlib.pyplot
 #   ~1.6 s of import after latent_campaign.campaign, python -c, median of 5 runs under load);
-# - em_trainer.em ('deferred: torch'): torch (~3.5 s) for one table of the report, which the
-#   analysis stage and reread_findings never need.
+# - em_trainer.em ('deferred: torch'): torch (~3.3 s of import) only for the faithful-EM
+#   comparison (em_config_changes), which reread_findings and a profile without faithful EM
+#   never make.
 
 MEASURES = ('dip', 'dir', 'l3_mse', 'precision', 'recall')
 # Tables 3 and 4 inputs beyond the five measures (paper Section 6.3).

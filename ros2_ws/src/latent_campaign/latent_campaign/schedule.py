@@ -96,8 +96,8 @@ class PolicyRun(NamedTuple):
 def baseline_em_config(kind: str) -> str:
     """The em_config of a trajectory-space baseline kind: '' for 'white' (v1's run name
     'baseline'), the kind itself for 'rbf<K>' (ValueError for an unknown kind)."""
-    # deferred: em_trainer imports torch (~3.5 s), which campaign --help, --print-config and
-    # the ROS-free tests of profiles and projections never need (see progress.this_machine)
+    # deferred: em_trainer imports torch (~3.3 s), which campaign --help, --print-config and
+    # the campaign's ROS-free profile tests never need (see progress.this_machine)
     from em_trainer.actions import basis_of_kind
     return kind if basis_of_kind(kind) else ''
 

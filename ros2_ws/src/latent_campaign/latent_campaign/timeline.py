@@ -136,8 +136,10 @@ def plot(rows: list[dict], stages: dict[str, tuple[float, float | None]], path: 
          title: str = '') -> Path:
     """One lane per worker (a bar per job: start-up / bring-up, compute, tear-down, the
     compute coloured by stage) and a lane of the stages' spans above them."""
-    # deferred: optional for the campaign's projection (campaign.py reads measured_rates
-    # here), and matplotlib.use('Agg') must run before pyplot is imported (~2 s of import).
+    # deferred: the campaign imports this module for measured_rates (its projection), which
+    # draws nothing, and matplotlib.use('Agg') must run before pyplot is imported
+    # (matplotlib.pyplot: ~1.6 s of import after latent_campaign.campaign, python -c, median
+    # of 5 runs under load)
     import matplotlib
     matplotlib.use('Agg')
     # deferred: with matplotlib above (pyplot only after use('Agg'))

@@ -20,10 +20,11 @@ or Gaussian sample, the same squash.  So in kinematic mode a deployed pick gets 
 evaluation reward bit for bit (tests/latent_deploy).
 
 torch, em_trainer, generative_models and the simulator are imported by the functions that
-export a bundle or act with it ('deferred: spec readers' at each): the deploy launch file and
-the deploy command import this module to read a bundle's spec, and those imports would add
-~4.4 s to that (torch ~3.5 s, the simulator's pybullet ~0.9 s: python -c after importing this
-module, median of 5 runs on the project's 2-core machine under load).
+export a bundle or act with it ('deferred: spec readers' at each): the deploy launch file
+(latent_policy_bringup/launch/deploy.launch.py) imports this module to read a bundle's spec,
+and those imports would add ~4.4 s to that (torch ~3.5 s, the simulator's pybullet ~0.9 s:
+python -c after importing this module, median of 5 runs on the project's 2-core machine under
+load).
 """
 from __future__ import annotations
 

@@ -42,12 +42,19 @@ def test_kill9_sim_then_trainer_mid_run(launch, ros_client, tiny_models, tmp_pat
 
     from latent_policy_msgs.action import TrainPolicy
     sim = launch('yumi_sim_bridge', 'yumi_sim', namespace='/k')
-    launch('generative_models', 'trajectory_generator',
-           params={'models_dir': str(tiny_models)}, namespace='/k')
+    gen = launch('generative_models', 'trajectory_generator',
+                 params={'models_dir': str(tiny_models)}, namespace='/k')
     params = {'peer_timeout': 5.0, 'results_root': str(tmp_path)}
     em = launch('em_trainer', 'em_trainer', params=params, namespace='/k')
     client = ActionClient(ros_client.node, TrainPolicy, '/k/train_policy')
     assert client.wait_for_server(timeout_sec=STARTUP), em.output()
+    # The peers are up and serving before the goal (a loaded machine starts torch slowly; the
+    # trainer waits peer_timeout for them, and this test is about the kills, not start-up).
+    from latent_policy_msgs.srv import ResetScene, SelectModel
+    ros_client.wait_for_service(ros_client.node.create_client(SelectModel, '/k/select_model'),
+                                STARTUP, gen)
+    ros_client.wait_for_service(ros_client.node.create_client(ResetScene, '/k/reset_scene'),
+                                STARTUP, sim)
     goal = TrainPolicy.Goal(method='latent', model_id='VAE1', seed=3, iterations=6,
                             batch_size=4, reward_target=0.1, output_dir='run')
 
@@ -59,7 +66,6 @@ def test_kill9_sim_then_trainer_mid_run(launch, ros_client, tiny_models, tmp_pat
     assert time.monotonic() - t0 < 5.0 + 10.0, 'no error within the peer timeout'
     assert em.alive()
     sim2 = launch('yumi_sim_bridge', 'yumi_sim', namespace='/k')
-    from latent_policy_msgs.srv import ResetScene
     reset = ros_client.node.create_client(ResetScene, '/k/reset_scene')
     assert _until_answered(ros_client, reset, ResetScene.Request(seed=1), sim2).status == 0
     time.sleep(2.0)  # the trainer matches the new simulator too

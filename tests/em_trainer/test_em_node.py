@@ -23,6 +23,13 @@ def graph(launch, ros_client, tiny_models):
     }
     client = ActionClient(ros_client.node, TrainPolicy, '/m/train_policy')
     assert client.wait_for_server(timeout_sec=60.0), procs['em'].output()
+    # The peers serve before any goal (a loaded machine starts them slowly; the trainer waits
+    # only its 5 s peer_timeout, and these tests are about training, not start-up).
+    from latent_policy_msgs.srv import ResetScenes, SelectModel
+    ros_client.wait_for_service(ros_client.node.create_client(ResetScenes, '/m/reset_scenes'),
+                                60.0, procs['sim'])
+    ros_client.wait_for_service(ros_client.node.create_client(SelectModel, '/m/select_model'),
+                                60.0, procs['gen'])
     return procs, client
 
 

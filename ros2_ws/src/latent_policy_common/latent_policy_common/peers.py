@@ -16,6 +16,7 @@ node_runtime: it imports message types and is used by node modules only, never b
 from __future__ import annotations
 
 from dataclasses import dataclass
+import time
 from typing import Any, Iterable, Optional
 
 import numpy as np
@@ -89,9 +90,14 @@ class _Peer:
         names = list(names)
         service, caller = next(iter(self.callers.items()))
         caller.wait(timeout)
-        found = serving_node(self.node, self.service_names[service])
-        if found is None:
-            raise PeerUnavailableError(f'no node serves {self.service_names[service]}')
+        # The service's endpoint can be discovered before the graph lists which node it
+        # belongs to (DDS announces them separately; seconds apart on a loaded machine), so
+        # look again until the timeout before calling the peer absent.
+        deadline = time.monotonic() + (self._timeout if timeout is None else float(timeout))
+        while (found := serving_node(self.node, self.service_names[service])) is None:
+            if time.monotonic() >= deadline:
+                raise PeerUnavailableError(f'no node serves {self.service_names[service]}')
+            time.sleep(0.05)
         path = f'{found[1].rstrip("/")}/{found[0]}/get_parameters'
         if path not in self._parameter_callers:
             self._parameter_callers[path] = ServiceCaller(self.node, GetParameters, path,
